@@ -1,0 +1,29 @@
+"""The matching engine: followers to formation slots at minimum cost (the paper's core).
+
+Public API
+----------
+linear_sum_assignment
+    Drop-in for ``scipy.optimize.linear_sum_assignment``, solved by our Kuhn–Munkres.
+assign
+    Drones ``(N, 3)`` to slots ``(M, 3)`` with an :class:`Objective`, optional forbidden pairs,
+    slot priorities and warm starts; returns an :class:`Assignment` with dual potentials.
+verify
+    Certifies an :class:`Assignment`'s optimality from its duals in O(N·M).
+cost_matrix
+    The cost matrix an objective minimises.
+"""
+
+from .api import Assignment, assign, verify
+from .costs import PAPER_EPSILON_M, Objective, Transform, cost_matrix
+from .lsa import linear_sum_assignment
+
+__all__ = [
+    "Assignment",
+    "Objective",
+    "PAPER_EPSILON_M",
+    "Transform",
+    "assign",
+    "cost_matrix",
+    "linear_sum_assignment",
+    "verify",
+]

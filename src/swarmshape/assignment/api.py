@@ -1,0 +1,299 @@
+"""``assign(positions, slots)``: drones to formation slots, with objectives, warm starts, certificates."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import km
+from .bottleneck import bottleneck_threshold
+from .costs import Objective, Transform, cost_matrix, paper_weights
+from .lsa import solve_min_cost
+
+__all__ = ["Assignment", "assign", "verify", "validate_points"]
+
+
+@dataclass(frozen=True, eq=False)
+class Assignment:
+    """The result of :func:`assign`.
+
+    Attributes
+    ----------
+    slot_of : (N,) int64 ndarray
+        Slot index of each drone, ``-1`` for a spare drone (only when N > M).
+    cost : float
+        The objective's value: total distance (m) for ``SUM`` (also with ``transform="paper"``),
+        total squared distance (m^2) for ``SUM_SQUARED``, longest distance (m) for ``BOTTLENECK``.
+    objective : Objective
+    transform : Transform
+    drone_duals : (N,) float64 ndarray or None
+        Labels ``u`` of the drones (the paper's ``l(a_i)``) for the minimisation actually solved;
+        ``None`` when ``slot_priority`` was used (the duals then belong to an extended problem).
+    slot_duals : (M,) float64 ndarray or None
+        Labels ``v`` of the slots (the paper's ``l(b_j)``).
+    total_distance_m, max_distance_m : float
+        Sum and maximum of the assigned drones' straight-line distances to their slots.
+    n_reaugmented : int
+        Rows the solver had to augment: all of them for a cold solve, only the pairs that stopped
+        being tight for a warm start.
+    """
+
+    slot_of: np.ndarray
+    cost: float
+    objective: Objective
+    transform: Transform
+    drone_duals: np.ndarray | None
+    slot_duals: np.ndarray | None
+    total_distance_m: float
+    max_distance_m: float
+    n_reaugmented: int
+
+    @property
+    def n_drones(self) -> int:
+        return int(self.slot_of.size)
+
+    @property
+    def n_slots(self) -> int:
+        return int(self.slot_duals.size) if self.slot_duals is not None else int(self.slot_of.max() + 1)
+
+    def drone_of_slot(self, n_slots: int) -> np.ndarray:
+        """(n_slots,) int64 ndarray: the drone in each slot, ``-1`` for an empty slot."""
+        drone = np.full(n_slots, -1, dtype=np.int64)
+        assigned = self.slot_of >= 0
+        drone[self.slot_of[assigned]] = np.nonzero(assigned)[0]
+        return drone
+
+
+def validate_points(points, name: str, what: str) -> np.ndarray:
+    """Return ``points`` as a finite ``(K, 3)`` float64 array or raise a one-line ``ValueError``."""
+    array = np.asarray(points)
+    if array.dtype.kind not in "biuf":
+        raise ValueError(f"{name}: expected numbers, got dtype {array.dtype}")
+    array = array.astype(np.float64, copy=False)
+    if array.ndim != 2 or array.shape[1] != 3:
+        raise ValueError(f"{name}: expected shape (K, 3), got {array.shape}")
+    if array.shape[0] == 0:
+        raise ValueError(f"{name}: is empty (0 {what}s)")
+    finite = np.isfinite(array).all(axis=1)
+    if not finite.all():
+        k = int(np.argmin(finite))
+        raise ValueError(f"{name}: {what} {k} has a non-finite coordinate {array[k].tolist()}")
+    return array
+
+
+def _solver_cost(positions, slots, objective, transform, forbidden):
+    """The matrix to minimise, and the distance matrix (m) for reporting."""
+    base = cost_matrix(positions, slots, objective)
+    distances = base if objective is not Objective.SUM_SQUARED else np.sqrt(base)
+    if transform is Transform.PAPER:
+        solver = -paper_weights(distances)
+    else:
+        solver = base.copy()
+    if forbidden is not None:
+        solver[forbidden] = np.inf
+    return solver, base, distances
+
+
+def _oriented_solve(cost, warm_start):
+    """Solve ``cost`` (N, M) in the orientation the solver needs; returns match and duals (N,), (M,)."""
+    n, m = cost.shape
+    transposed = n > m
+    inner = np.ascontiguousarray(cost.T) if transposed else cost
+    if warm_start is None:
+        match, row_labels, col_labels = km.solve_cold(inner)
+        n_reaugmented = inner.shape[0]
+    else:
+        if transposed:
+            previous = warm_start.drone_of_slot(m)
+            labels = warm_start.drone_duals
+        else:
+            previous = warm_start.slot_of
+            labels = warm_start.slot_duals
+        match, row_labels, col_labels, n_reaugmented = km.solve_warm(inner, previous, labels)
+    if not transposed:
+        return match, row_labels, col_labels, n_reaugmented
+    slot_of = np.full(n, -1, dtype=np.int64)
+    slot_of[match] = np.arange(m)
+    return slot_of, col_labels, row_labels, n_reaugmented
+
+
+def _priority_solve(cost, priority):
+    """N < M with slot priorities: the N most important slots are filled first, exactly.
+
+    Slots ranked strictly above the N-th highest priority must be filled; those tied with it may
+    be; lower ones stay empty. Dummy drones that may take only the optional slots make this a
+    square problem whose optimum is the lexicographic one.
+    """
+    n, m = cost.shape
+    cutoff = np.sort(priority)[::-1][n - 1]
+    required = priority > cutoff
+    optional = priority == cutoff
+    columns = np.nonzero(required | optional)[0]
+    n_dummy = columns.size - n
+    dummy_rows = np.where(optional[columns], 0.0, np.inf)[None, :].repeat(n_dummy, axis=0)
+    extended = np.ascontiguousarray(np.vstack([cost[:, columns], dummy_rows]))
+    match, _, _ = km.solve_cold(extended)
+    return columns[match[:n]]
+
+
+def assign(positions, slots, *, objective: Objective | str = Objective.SUM,
+           transform: Transform | str = Transform.EXACT, forbidden=None, slot_priority=None,
+           warm_start: Assignment | None = None) -> Assignment:
+    """Match drones to formation slots at minimum cost (the paper's Steps 2–7).
+
+    Parameters
+    ----------
+    positions : (N, 3) array_like — m, world frame
+        Current drone positions ``p_i(t)``.
+    slots : (M, 3) array_like — m, world frame
+        Target slot positions ``p'_j``.
+    objective : Objective or {"sum", "sum_squared", "bottleneck"}, default "sum"
+        ``sum``: minimise ``sum_i ||p'_pi(i) - p_i||``. ``sum_squared``: minimise the sum of
+        squares (CAPT). ``bottleneck``: minimise the longest distance, then the total among those
+        optima (exact).
+    transform : Transform or {"exact", "paper"}, default "exact"
+        ``paper`` maximises ``sum 1/(w + 1e-6 m)`` as the paper's Step 3 does; only with
+        ``objective="sum"``. It does not minimise total distance.
+    forbidden : (N, M) bool array_like, optional
+        True where drone ``i`` must not take slot ``j``.
+    slot_priority : (M,) array_like of float, optional
+        With fewer drones than slots, slots of higher priority are filled first.
+    warm_start : Assignment, optional
+        A previous result for the same N and M (typically the last control step): its duals and
+        matching are reused and only pairs that are no longer tight are re-augmented. The result
+        is exact. Ignored for ``bottleneck``, ``paper`` and ``slot_priority`` solves.
+
+    Returns
+    -------
+    Assignment
+
+    Raises
+    ------
+    ValueError
+        A bad shape, a non-finite coordinate (naming the drone or slot), a bad option, or no
+        assignment that respects ``forbidden``.
+    """
+    positions = validate_points(positions, "positions", "drone")
+    slots = validate_points(slots, "slots", "slot")
+    objective = Objective.parse(objective)
+    transform = Transform.parse(transform)
+    n, m = positions.shape[0], slots.shape[0]
+    if transform is Transform.PAPER and objective is not Objective.SUM:
+        raise ValueError(f"transform: 'paper' applies to objective 'sum' only, not {objective.value!r}")
+    if forbidden is not None:
+        forbidden = np.asarray(forbidden)
+        if forbidden.shape != (n, m) or forbidden.dtype != np.bool_:
+            raise ValueError(f"forbidden: expected a bool array of shape ({n}, {m}), got "
+                             f"{forbidden.dtype} {forbidden.shape}")
+    priority = _validate_priority(slot_priority, m)
+    cost, base, distances = _solver_cost(positions, slots, objective, transform, forbidden)
+    warm = _usable_warm_start(warm_start, n, m, objective, transform, priority)
+    try:
+        if priority is not None and n < m:
+            slot_of, drone_duals, slot_duals = _priority_solve(cost, priority), None, None
+            n_reaugmented = n
+        else:
+            if objective is Objective.BOTTLENECK:
+                inner = cost if n <= m else cost.T
+                threshold = bottleneck_threshold(np.ascontiguousarray(inner))
+                cost = np.where(cost <= threshold, cost, np.inf)
+            slot_of, drone_duals, slot_duals, n_reaugmented = _oriented_solve(cost, warm)
+    except km.InfeasibleError:
+        raise ValueError("forbidden: no assignment avoids every forbidden (drone, slot) pair") from None
+    return _result(slot_of, base, distances, objective, transform, drone_duals, slot_duals, n_reaugmented)
+
+
+def _validate_priority(slot_priority, m):
+    if slot_priority is None:
+        return None
+    priority = np.asarray(slot_priority, dtype=np.float64)
+    if priority.shape != (m,):
+        raise ValueError(f"slot_priority: expected shape ({m},), got {priority.shape}")
+    if not np.isfinite(priority).all():
+        raise ValueError(f"slot_priority: slot {int(np.argmin(np.isfinite(priority)))} is not finite")
+    return priority
+
+
+def _usable_warm_start(warm_start, n, m, objective, transform, priority):
+    if warm_start is None:
+        return None
+    if not isinstance(warm_start, Assignment):
+        raise ValueError(f"warm_start: expected an Assignment, got {type(warm_start).__name__}")
+    if warm_start.slot_of.size != n or warm_start.slot_duals is None or warm_start.slot_duals.size != m:
+        raise ValueError(f"warm_start: was made for {warm_start.slot_of.size} drones and "
+                         f"{warm_start.n_slots} slots, not {n} and {m}")
+    if objective is Objective.BOTTLENECK or transform is Transform.PAPER or priority is not None:
+        return None
+    if warm_start.objective is not objective or warm_start.transform is not transform:
+        return None
+    return warm_start
+
+
+def _result(slot_of, base, distances, objective, transform, drone_duals, slot_duals, n_reaugmented):
+    assigned = np.nonzero(slot_of >= 0)[0]
+    moved = distances[assigned, slot_of[assigned]]
+    if objective is Objective.BOTTLENECK:
+        cost = float(moved.max()) if moved.size else 0.0
+    else:
+        cost = float(base[assigned, slot_of[assigned]].sum())
+    return Assignment(
+        slot_of=slot_of.astype(np.int64), cost=cost, objective=objective, transform=transform,
+        drone_duals=drone_duals, slot_duals=slot_duals,
+        total_distance_m=float(moved.sum()), max_distance_m=float(moved.max()) if moved.size else 0.0,
+        n_reaugmented=int(n_reaugmented),
+    )
+
+
+def verify(cost, assignment: Assignment, *, rtol: float = 1e-9) -> bool:
+    """Certify that ``assignment`` is optimal for ``cost`` from its duals alone, in O(N·M).
+
+    Checks that each drone has at most one slot and each slot at most one drone, that
+    ``min(N, M)`` pairs are matched, dual feasibility ``u_i + v_j <= C_ij`` on every allowed pair,
+    equality on matched pairs (complementary slackness) and, for rectangular problems, zero labels
+    on the unmatched side with all labels on that side <= 0. Together these prove the matching's
+    total is minimal (LP duality), without re-solving.
+
+    Parameters
+    ----------
+    cost : (N, M) array_like
+        ``cost_matrix(positions, slots, assignment.objective)``, with ``+inf`` for forbidden
+        pairs. For ``transform="paper"`` the paper's weights are derived from it; for
+        ``BOTTLENECK`` the entries above ``assignment.cost`` are treated as forbidden (this
+        certifies the minimum total within the bottleneck, not the bottleneck value itself).
+    assignment : Assignment
+        A result of :func:`assign` made without ``slot_priority``.
+    rtol : float
+        Tolerance relative to the largest finite cost.
+    """
+    if assignment.drone_duals is None or assignment.slot_duals is None:
+        raise ValueError("assignment: has no duals (made with slot_priority), cannot be certified")
+    cost = np.array(cost, dtype=np.float64)
+    if assignment.transform is Transform.PAPER:
+        cost = -paper_weights(cost)
+    if assignment.objective is Objective.BOTTLENECK:
+        cost = np.where(cost <= assignment.cost, cost, np.inf)
+    n, m = cost.shape
+    slot_of = assignment.slot_of
+    u, v = assignment.drone_duals, assignment.slot_duals
+    if slot_of.shape != (n,) or v.shape != (m,):
+        return False
+    assigned = np.nonzero(slot_of >= 0)[0]
+    slots_used = slot_of[assigned]
+    if assigned.size != min(n, m) or np.unique(slots_used).size != slots_used.size:
+        return False
+    finite = np.isfinite(cost)
+    scale = rtol * max(1.0, float(np.abs(cost[finite]).max()) if finite.any() else 1.0)
+    reduced = np.where(finite, cost - u[:, None] - v[None, :], np.inf)
+    if reduced.min() < -scale:
+        return False
+    if np.abs(reduced[assigned, slots_used]).max() > scale:
+        return False
+    if n < m:
+        empty = np.ones(m, dtype=bool)
+        empty[slots_used] = False
+        return bool(np.all(np.abs(v[empty]) <= scale) and np.all(v <= scale))
+    if n > m:
+        spare = slot_of < 0
+        return bool(np.all(np.abs(u[spare]) <= scale) and np.all(u <= scale))
+    return True

@@ -1,0 +1,108 @@
+"""Cost matrices between drones and formation slots, and the objectives they encode.
+
+The paper (Step 2) weighs the edge between follower ``i`` at ``p_i`` and slot ``j`` at ``p'_j``
+by the Euclidean distance ``w_ij = ||p'_j - p_i||``. We also offer its square, whose minimum-sum
+matching is the CAPT assignment (Turpin, Michael & Kumar): under synchronised straight-line motion
+its paths never cross.
+"""
+
+from __future__ import annotations
+
+import enum
+
+import numpy as np
+
+__all__ = ["Objective", "Transform", "cost_matrix", "PAPER_EPSILON_M"]
+
+#: The ``epsilon`` of the paper's reciprocal transform ``1 / (w + epsilon)``, in metres.
+PAPER_EPSILON_M = 1e-6
+
+
+class Objective(enum.Enum):
+    """What a slot assignment minimises."""
+
+    #: Total distance ``sum_i ||p'_pi(i) - p_i||`` (m): the paper's objective.
+    SUM = "sum"
+    #: Total squared distance ``sum_i ||p'_pi(i) - p_i||^2`` (m^2): CAPT, non-crossing paths.
+    SUM_SQUARED = "sum_squared"
+    #: Longest single distance ``max_i ||p'_pi(i) - p_i||`` (m), i.e. the reconfiguration
+    #: makespan at equal speeds; ties broken by the smallest total distance.
+    BOTTLENECK = "bottleneck"
+
+    @classmethod
+    def parse(cls, value: "Objective | str") -> "Objective":
+        """Map a config string (``"sum"``, ``"sum_squared"``, ``"bottleneck"``) to the enum."""
+        if isinstance(value, cls):
+            return value
+        try:
+            return cls(str(value).lower())
+        except ValueError:
+            names = ", ".join(repr(o.value) for o in cls)
+            raise ValueError(f"objective: unknown value {value!r}; expected one of {names}") from None
+
+
+class Transform(enum.Enum):
+    """How the minimum-cost problem is handed to the matching solver."""
+
+    #: Minimise the cost directly (equivalent to maximising ``C - w``): exact.
+    EXACT = "exact"
+    #: The paper's Step 3: maximise ``sum 1 / (w + epsilon)``. *Not* equivalent to minimising
+    #: ``sum w``: it favours making a few distances tiny over keeping the total small. Kept only
+    #: to reproduce the paper and measure its excess (``benchmarks/bench_paper_transform.py``).
+    PAPER = "paper"
+
+    @classmethod
+    def parse(cls, value: "Transform | str") -> "Transform":
+        """Map a config string (``"exact"``, ``"paper"``) to the enum."""
+        if isinstance(value, cls):
+            return value
+        try:
+            return cls(str(value).lower())
+        except ValueError:
+            names = ", ".join(repr(t.value) for t in cls)
+            raise ValueError(f"transform: unknown value {value!r}; expected one of {names}") from None
+
+
+def distance_matrix(positions: np.ndarray, slots: np.ndarray) -> np.ndarray:
+    """Euclidean distances ``w_ij = ||slots_j - positions_i||``.
+
+    Parameters
+    ----------
+    positions : (N, 3) ndarray — m, world frame
+    slots : (M, 3) ndarray — m, world frame
+
+    Returns
+    -------
+    (N, M) float64 ndarray — m
+    """
+    return np.sqrt(squared_distance_matrix(positions, slots))
+
+
+def squared_distance_matrix(positions: np.ndarray, slots: np.ndarray) -> np.ndarray:
+    """Squared distances ``||slots_j - positions_i||^2`` (m^2), shape ``(N, M)``.
+
+    Computed by explicit differences (not the ``|a|^2 - 2ab + |b|^2`` expansion), so coincident
+    points give exactly 0 and nearby points keep their precision.
+    """
+    difference = slots[None, :, :] - positions[:, None, :]
+    return np.einsum("ijk,ijk->ij", difference, difference)
+
+
+def cost_matrix(positions: np.ndarray, slots: np.ndarray, objective: Objective | str = Objective.SUM) -> np.ndarray:
+    """The ``(N, M)`` cost matrix whose minimum-sum matching the objective asks for.
+
+    ``SUM`` and ``BOTTLENECK`` give distances (m); ``SUM_SQUARED`` gives squared distances (m^2).
+    Inputs are trusted (validated by :func:`swarmshape.assignment.assign`).
+    """
+    objective = Objective.parse(objective)
+    positions = np.asarray(positions, dtype=np.float64)
+    slots = np.asarray(slots, dtype=np.float64)
+    if objective is Objective.SUM_SQUARED:
+        return squared_distance_matrix(positions, slots)
+    return distance_matrix(positions, slots)
+
+
+def paper_weights(distances: np.ndarray, epsilon: float = PAPER_EPSILON_M) -> np.ndarray:
+    """The paper's Step 3 weights ``w'_ij = 1 / (w_ij + epsilon)``, to be *maximised*."""
+    with np.errstate(divide="ignore"):
+        return 1.0 / (distances + epsilon)
