@@ -1,0 +1,139 @@
+"""Assignment solvers side by side: ours (cold, warm) vs scipy, lap.lapjv and munkres.
+
+Run:  python benchmarks/bench_assignment.py [--sizes 120 500 1000 2000] [--repeats 3]
+(peers: pip install -e '.[bench]').
+
+Every solver gets the same matrices in one process; the table shows the median time of the
+repeats and its ratio to scipy on that matrix. Every peer's total is checked against the optimum
+and a suboptimal answer is marked instead of being timed as if it were correct.
+
+Cost kinds: ``euclidean`` and ``squared`` — distances (m, m^2) from a Gaussian cloud
+(sigma = 200 m, the paper's Experiment 1) to a 3-layer V (60 deg, 50 m layers, 100 m spacing);
+``uniform`` — U(0, 1). "ours warm": the slots then move 20 m and each drone up to 2 m; our solver
+starts from the previous matching and duals (timed on the solver call, matrix given).
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import subprocess
+import sys
+import tempfile
+import textwrap
+import time
+
+import numpy as np
+from scipy.optimize import linear_sum_assignment as scipy_lsa
+
+from swarmshape.assignment import km, linear_sum_assignment
+from swarmshape.formations import v_formation
+
+try:
+    import lap
+except ImportError:  # optional peer
+    lap = None
+try:
+    from munkres import Munkres
+except ImportError:
+    Munkres = None
+
+MUNKRES_MAX_N = 120  # pure Python: finishes in seconds only up to here
+LAP_LARGE = 1e6  # lap 0.5.13 mishandles costs above its internal LARGE: scale below it
+
+
+def make_instances(n, kind, rng):
+    if kind == "uniform":
+        before = rng.random((n, n))
+        after = before + rng.random((n, n)) * 0.01
+        return before, after
+    positions = rng.normal(0.0, 200.0, (n, 3))
+    slots = v_formation(n).offsets
+    moved_slots = slots + np.array([20.0, 0.0, 0.0])
+    step = rng.normal(size=(n, 3))
+    step *= (rng.random(n) * 2.0 / np.linalg.norm(step, axis=1))[:, None]
+    moved_positions = positions + step
+    power = 1 if kind == "euclidean" else 2
+    def dist(p, s):
+        return np.linalg.norm(s[None] - p[:, None], axis=2) ** power
+    return np.ascontiguousarray(dist(positions, slots)), np.ascontiguousarray(dist(moved_positions, moved_slots))
+
+
+def timed(function, repeats):
+    times, result = [], None
+    for _ in range(repeats):
+        start = time.perf_counter()
+        result = function()
+        times.append(time.perf_counter() - start)
+    return statistics.median(times), result
+
+
+def total(cost, cols):
+    return float(cost[np.arange(cost.shape[0]), cols].sum())
+
+
+def run_peers(cost, before, repeats, n):
+    """{solver: (seconds or None, total)} for one matrix."""
+    out = {}
+    out["scipy"] = timed(lambda: scipy_lsa(cost)[1], repeats)
+    out["ours cold"] = timed(lambda: linear_sum_assignment(cost)[1], repeats)
+    cols0, _, v0 = km.solve_cold(before)
+    out["ours warm"] = timed(lambda: km.solve_warm(cost, cols0, v0)[0], repeats)
+    if lap is not None:
+        scale = LAP_LARGE / 10 / max(cost.max(), 1e-300)
+        scaled = cost * scale if cost.max() * 1.0 > LAP_LARGE / 10 else cost
+        out["lap.lapjv"] = timed(lambda: lap.lapjv(scaled, extend_cost=True)[1], repeats)
+    if Munkres is not None and n <= MUNKRES_MAX_N:
+        listed = cost.tolist()
+        out["munkres"] = timed(lambda: np.array([c for _, c in sorted(Munkres().compute(listed))]), 1)
+    return {name: (seconds, total(cost, cols)) for name, (seconds, cols) in out.items()}
+
+
+def compile_times():
+    """Seconds for the first call in a fresh process: with an empty numba cache, then cached."""
+    code = textwrap.dedent("""
+        import time, numpy as np
+        t = time.perf_counter()
+        from swarmshape.assignment import linear_sum_assignment
+        linear_sum_assignment(np.random.default_rng(0).random((5, 5)))
+        print(time.perf_counter() - t)
+    """)
+    with tempfile.TemporaryDirectory() as cache:
+        env = {"NUMBA_CACHE_DIR": cache}
+        import os
+        env = {**os.environ, **env}
+        first = float(subprocess.check_output([sys.executable, "-c", code], env=env, text=True))
+        second = float(subprocess.check_output([sys.executable, "-c", code], env=env, text=True))
+    return first, second
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--sizes", type=int, nargs="+", default=[120, 500, 1000, 2000])
+    parser.add_argument("--kinds", nargs="+", default=["euclidean", "squared", "uniform"])
+    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args(argv)
+    rng = np.random.default_rng(args.seed)
+    linear_sum_assignment(np.eye(3))  # compile outside the timings
+    km.solve_warm(np.eye(3), np.arange(3), np.zeros(3))
+    print(f"{'n':>5} {'kind':<10} {'solver':<10} {'median s':>10} {'x scipy':>8}  note")
+    for n in args.sizes:
+        for kind in args.kinds:
+            before, after = make_instances(n, kind, rng)
+            results = run_peers(after, before, args.repeats, n)
+            optimum = results["scipy"][1]
+            scipy_s = results["scipy"][0]
+            for name, (seconds, value) in results.items():
+                excess = value - optimum
+                ok = excess <= 1e-9 * max(1.0, abs(optimum))
+                note = "" if ok else f"SUBOPTIMAL by {excess:.6g}: not timed"
+                shown = f"{seconds:10.4f} {seconds / scipy_s:8.2f}" if ok else f"{'-':>10} {'-':>8}"
+                print(f"{n:>5} {kind:<10} {name:<10} {shown}  {note}", flush=True)
+    first, cached = compile_times()
+    print(f"\nfirst call in a fresh process: {first:.2f} s with an empty numba cache, "
+          f"{cached:.2f} s with the cache filled (import included)")
+
+
+if __name__ == "__main__":
+    main()
