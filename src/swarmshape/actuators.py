@@ -1,0 +1,77 @@
+"""From a thrust vector to multirotor commands: collective thrust, attitude, rotor speeds.
+
+Conventions: world frame x east, y north, z up; body z along the thrust; ZYX (yaw-pitch-roll)
+Euler angles. The X-quadrotor has rotors at ±45° from body x at ``arm_length_m``; rotor ``k``
+gives thrust ``k_f ω_k^2`` (N) and yaw torque ``± k_m ω_k^2`` (N·m), ω in rad/s.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+GRAVITY_MPS2 = 9.80665
+
+__all__ = ["GRAVITY_MPS2", "QuadrotorParams", "thrust_vector", "attitude_from_thrust", "rotor_speeds"]
+
+
+@dataclass(frozen=True)
+class QuadrotorParams:
+    """Rotor model: thrust coefficient (N s^2), drag-torque coefficient (N m s^2), arm (m), ω limit (rad/s)."""
+
+    thrust_coefficient: float = 2.0e-4
+    drag_coefficient: float = 3.0e-6
+    arm_length_m: float = 0.25
+    max_rotor_speed_radps: float = 1500.0
+
+
+def thrust_vector(accel: np.ndarray, mass_kg: float, gravity_compensation: bool) -> np.ndarray:
+    """The paper's ``F = m a`` (N, 3), N, world frame; plus ``m g`` along z when compensating gravity."""
+    force = mass_kg * accel
+    if gravity_compensation:
+        force = force.copy()
+        force[:, 2] += mass_kg * GRAVITY_MPS2
+    return force
+
+
+def attitude_from_thrust(force: np.ndarray, yaw_rad):
+    """Collective thrust (N,) in N and roll, pitch (N,) in rad that point body z along ``force``.
+
+    ``yaw_rad`` is a scalar or (N,) array. A zero force keeps the attitude level.
+    """
+    thrust = np.linalg.norm(force, axis=1)
+    b3 = np.where(thrust[:, None] > 1e-12, force / np.maximum(thrust, 1e-12)[:, None], [0.0, 0.0, 1.0])
+    yaw = np.broadcast_to(np.asarray(yaw_rad, dtype=float), thrust.shape)
+    heading = np.stack([np.cos(yaw), np.sin(yaw), np.zeros_like(yaw)], axis=1)
+    b2 = np.cross(b3, heading)
+    b2 /= np.maximum(np.linalg.norm(b2, axis=1, keepdims=True), 1e-12)
+    b1 = np.cross(b2, b3)
+    # R = [b1 b2 b3]; roll = atan2(R32, R33), pitch = -asin(R31)
+    roll = np.arctan2(b2[:, 2], b3[:, 2])
+    pitch = -np.arcsin(np.clip(b1[:, 2], -1.0, 1.0))
+    return thrust, roll, pitch
+
+
+def rotor_speeds(thrust_n: np.ndarray, params: QuadrotorParams, torque_nm: np.ndarray | None = None):
+    """Rotor speeds (N, 4), rad/s, of an X-quadrotor, and a (N,) bool flag where any rotor saturates.
+
+    Solves the mixer ``[T, τx, τy, τz] = M · ω²`` for each drone; ``torque_nm`` (N, 3) defaults to
+    zero (the point-mass model holds attitude). Rotor order: front-left, rear-left, rear-right,
+    front-right; spin directions alternate. ω² below 0 is clipped to 0 and flagged.
+    """
+    n = thrust_n.shape[0]
+    torque = np.zeros((n, 3)) if torque_nm is None else np.asarray(torque_nm, dtype=float)
+    kf, km, arm = params.thrust_coefficient, params.drag_coefficient, params.arm_length_m / np.sqrt(2)
+    mixer = np.array([
+        [kf, kf, kf, kf],
+        [kf * arm, kf * arm, -kf * arm, -kf * arm],    # roll: left rotors up
+        [-kf * arm, kf * arm, kf * arm, -kf * arm],    # pitch: rear rotors up (nose down)
+        [-km, km, -km, km],                            # yaw
+    ])
+    wrench = np.column_stack([thrust_n, torque])
+    omega_squared = np.linalg.solve(mixer, wrench.T).T
+    saturated = (omega_squared < 0).any(axis=1)
+    omega = np.sqrt(np.clip(omega_squared, 0.0, None))
+    saturated |= (omega > params.max_rotor_speed_radps).any(axis=1)
+    return np.minimum(omega, params.max_rotor_speed_radps), saturated

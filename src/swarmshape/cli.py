@@ -1,0 +1,120 @@
+"""Command line: ``swarmshape run [SCENARIO] [--out DIR]`` and ``swarmshape formations``.
+
+Exit status: 0 success, 2 usage or scenario errors (one line per problem, no traceback),
+1 a simulation that could not finish.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+__all__ = ["main"]
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="swarmshape", description="Drone-swarm formation control (Kuhn–Munkres slots).")
+    sub = parser.add_subparsers(dest="command", required=True)
+    run = sub.add_parser("run", help="simulate a scenario and write summary.json, trajectories and figures")
+    run.add_argument("scenario", nargs="?", default="exp1",
+                     help="built-in name (exp1: V assembly, exp2: circle -> lines) or a TOML file; default exp1")
+    run.add_argument("--out", type=Path, default=None, help="output folder (default runs/<scenario name>)")
+    run.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                     help="override a scenario value, e.g. --set control.law=paper (repeatable)")
+    run.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    run.add_argument("--quiet", action="store_true", help="no progress bar")
+    forms = sub.add_parser("formations", help="draw every formation template to a PNG")
+    forms.add_argument("--out", type=Path, default=Path("runs/formations.png"))
+    forms.add_argument("--slots", type=int, default=119)
+    return parser
+
+
+def _summary_table(summary: dict) -> str:
+    rows = [("scenario", summary["scenario"]), ("drones", summary["n_drones"]),
+            ("control law", summary["control_law"]), ("leader arrival", f"{summary['leader_arrival_s']:.1f} s")]
+    for phase in summary["phases"]:
+        assembled = "never" if phase["assembled_s"] is None else f"{phase['assembled_s']:.2f} s"
+        after = phase["max_error_after_assembly_m"]
+        rows.append((f"phase {phase['formation']} @ {phase['start_s']:g} s",
+                     f"assembled after {assembled}" + ("" if after is None else f", then max error {after:.3f} m")))
+    tracked = summary["tracked_follower"]
+    conv = ", ".join("-" if c is None else f"{c:.2f}" for c in tracked["convergence_s"])
+    rows.append((f"follower {tracked['id']} convergence x/y/z", f"{conv} s"))
+    rows.append(("min separation", f"{summary['min_separation_m']:.2f} m at t = {summary['min_separation_at_s']:.2f} s"))
+    rows.append((f"pairs closer than {summary['safety_distance_m']:g} m", summary["close_pairs"]))
+    rows.append(("reassignments", summary["reassignments"]))
+    rows.append(("assignment solve", f"mean {summary['assignment_solve_ms']['mean']:.3f} ms, "
+                                     f"max {summary['assignment_solve_ms']['max']:.3f} ms"))
+    rows.append(("path length", f"total {summary['total_path_length_m']:.0f} m, max {summary['max_path_length_m']:.0f} m"))
+    rows.append(("max thrust", f"{summary['max_thrust_n']:.0f} N"))
+    rows.append(("wall time", f"{summary['wall_time_s']:.2f} s for {summary['duration_s']:g} s simulated"))
+    width = max(len(k) for k, _ in rows)
+    return "\n".join(f"  {k:<{width}}  {v}" for k, v in rows)
+
+
+def _run(args) -> int:
+    from .io import write_summary, write_trajectories
+    from .scenario import ScenarioError, resolve_scenario
+    from .simulation import SimulationError, simulate
+
+    try:
+        scenario = resolve_scenario(args.scenario, args.overrides)
+    except ScenarioError as error:
+        for problem in error.problems:
+            print(f"swarmshape: {args.scenario}: {problem}", file=sys.stderr)
+        return 2
+    out = args.out or Path("runs") / scenario.name
+    progress = None
+    bar = None
+    if not args.quiet:
+        from tqdm import tqdm
+
+        bar = tqdm(total=scenario.duration_s, unit="sim s", desc=scenario.name,
+                   bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.1f}/{total:.0f} sim s [{elapsed}<{remaining}]")
+
+        def progress(done, total):
+            bar.update(done - bar.n)
+    try:
+        result = simulate(scenario, progress=progress)
+    except (SimulationError, ScenarioError, ValueError) as error:
+        print(f"swarmshape: {args.scenario}: {error}", file=sys.stderr)
+        return 2 if isinstance(error, (ScenarioError, ValueError)) and not isinstance(error, SimulationError) else 1
+    finally:
+        if bar is not None:
+            bar.close()
+    summary = result.summary()
+    write_summary(summary, out)
+    write_trajectories(result, out)
+    if not args.no_figures:
+        from .plotting import save_figures
+
+        save_figures(result, out)
+    print(_summary_table(summary))
+    print(f"wrote {out}/summary.json, trajectories.npz/.csv" + ("" if args.no_figures else ", figures (*.png)"))
+    return 0
+
+
+def _formations(args) -> int:
+    from . import formations as f
+    from .plotting import plot_formations, _save
+
+    if args.slots < 1:
+        print("swarmshape: --slots: must be >= 1", file=sys.stderr)
+        return 2
+    n = args.slots
+    templates = [f.v_formation(n), f.circle_formation(n), f.lines_formation(n), f.grid_formation(n), f.sphere_formation(n)]
+    _save(plot_formations(templates), args.out)
+    print(f"wrote {args.out}")
+    return 0
+
+
+def main(argv=None) -> int:
+    args = _parser().parse_args(argv)
+    if args.command == "run":
+        return _run(args)
+    return _formations(args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

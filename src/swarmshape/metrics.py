@@ -1,0 +1,104 @@
+"""Pure functions of a :class:`~swarmshape.simulation.SimResult`: errors, convergence, the summary."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+__all__ = ["slot_error", "settle_time", "phase_metrics", "tracked_follower", "summarize"]
+
+
+def slot_error(result) -> np.ndarray:
+    """(T, N, 3) — m, world frame: each drone's position minus its slot's (NaN without a slot)."""
+    return result.position - result.slot_position
+
+
+def settle_time(time: np.ndarray, error: np.ndarray, tolerance: float) -> float | None:
+    """Time (from ``time[0]``) after which ``|error| <= tolerance`` for the rest of the series.
+
+    ``error`` is (T,) or (T, K) (then every column must be within tolerance); NaN counts as
+    outside. Returns ``None`` when the last sample is still outside, 0.0 when it never left.
+    """
+    magnitude = np.abs(error) if error.ndim == 1 else np.abs(error).max(axis=1)
+    outside = ~(magnitude <= tolerance)
+    if not outside.any():
+        return 0.0
+    last = int(np.nonzero(outside)[0][-1])
+    if last == time.size - 1:
+        return None
+    return float(time[last + 1] - time[0])
+
+
+def phase_metrics(result) -> list[dict]:
+    """One dict per formation phase: ``formation, start_s, assembled_s, max_error_after_assembly_m``."""
+    tolerance = result.scenario.tolerance_m
+    distance = np.linalg.norm(slot_error(result)[:, 1:], axis=2)  # followers only
+    phases = []
+    for k, (name, start) in enumerate(result.phases):
+        end = result.phases[k + 1][1] if k + 1 < len(result.phases) else math.inf
+        frames = np.nonzero((result.time >= start - 1e-9) & (result.time < end - 1e-9))[0]
+        if frames.size == 0:
+            continue
+        with_slot = ~np.isnan(distance[frames])
+        worst = np.where(with_slot, distance[frames], 0.0).max(axis=1)
+        assembled = settle_time(result.time[frames], worst, tolerance)
+        after = worst[result.time[frames] - result.time[frames[0]] >= assembled - 1e-9] if assembled is not None else []
+        phases.append({
+            "formation": name,
+            "start_s": round(float(start), 6),
+            "assembled_s": None if assembled is None else round(assembled, 6),
+            "max_error_after_assembly_m": None if assembled is None else float(np.max(after)),
+            "final_max_error_m": float(worst[-1]),
+        })
+    return phases
+
+
+def tracked_follower(result) -> dict:
+    """The paper's Figure 5: one follower's error per axis, within the first phase."""
+    drone = result.scenario.tracked_follower
+    end = result.phases[1][1] if len(result.phases) > 1 else math.inf
+    frames = result.time < end - 1e-9
+    error = slot_error(result)[frames, drone]
+    convergence = [settle_time(result.time[frames], error[:, axis], result.scenario.tolerance_m) for axis in range(3)]
+    return {
+        "id": int(drone),
+        "initial_error_m": [float(x) for x in error[0]],
+        "convergence_s": [None if c is None else round(c, 6) for c in convergence],
+    }
+
+
+def summarize(result) -> dict:
+    """The ``summary.json`` contract of ``swarmshape run``."""
+    s = result.scenario
+    solve_ms = result.assignment_solve_s * 1e3
+    return {
+        "scenario": s.name,
+        "completed": bool(result.completed),
+        "seed": s.seed,
+        "n_drones": s.swarm.n_drones,
+        "duration_s": s.duration_s,
+        "dt_s": s.dt_s,
+        "control_period_s": s.control_period_s,
+        "tolerance_m": s.tolerance_m,
+        "control_law": s.control.law,
+        "objective": s.assignment.objective,
+        "transform": s.assignment.transform,
+        "assignment_policy": s.assignment.policy,
+        "leader_arrival_s": round(result.leader_plan.arrival_s, 6),
+        "phases": phase_metrics(result),
+        "tracked_follower": tracked_follower(result),
+        "min_separation_m": float(result.min_separation_m),
+        "min_separation_at_s": round(float(result.min_separation_at_s), 6),
+        "safety_distance_m": s.safety_distance_m,
+        "close_pairs": int(result.close_pairs.shape[0]),
+        "reassignments": int(result.slot_changes.shape[0]),
+        "assignment_solves": int(solve_ms.size),
+        "assignment_solve_ms": {"mean": float(solve_ms.mean()) if solve_ms.size else 0.0,
+                                "max": float(solve_ms.max()) if solve_ms.size else 0.0},
+        "total_path_length_m": float(result.path_length_m[1:].sum()),
+        "max_path_length_m": float(result.path_length_m[1:].max()),
+        "max_thrust_n": float(np.linalg.norm(result.thrust, axis=2).max()),
+        "max_speed_mps": float(np.linalg.norm(result.velocity, axis=2).max()),
+        "wall_time_s": round(float(result.wall_time_s), 3),
+    }

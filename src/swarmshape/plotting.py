@@ -1,0 +1,109 @@
+"""Matplotlib figures from a SimResult (the only module that imports matplotlib)."""
+
+from __future__ import annotations
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from .metrics import slot_error  # noqa: E402
+
+__all__ = ["plot_trajectories", "plot_tracking_error", "plot_snapshots", "plot_formations", "save_figures"]
+
+_AXES = {"xy": (0, 1), "xz": (0, 2)}
+
+
+def plot_trajectories(result, plane: str = "xy", ax=None):
+    """Every drone's path in the XOY or XOZ plane; the leader in black, starts as dots."""
+    ax = ax or plt.figure(figsize=(7, 6)).gca()
+    a, b = _AXES[plane]
+    paths = result.position
+    ax.plot(paths[:, 1:, a], paths[:, 1:, b], lw=0.4, alpha=0.6)
+    ax.plot(paths[:, 0, a], paths[:, 0, b], "k-", lw=1.8, label="leader")
+    ax.scatter(paths[0, 1:, a], paths[0, 1:, b], s=4, c="gray", label="followers at t = 0")
+    ax.scatter(paths[-1, :, a], paths[-1, :, b], s=6, c="red", label=f"t = {result.time[-1]:.0f} s")
+    ax.set_xlabel(f"{'xyz'[a]} (m)")
+    ax.set_ylabel(f"{'xyz'[b]} (m)")
+    ax.set_title(f"{result.scenario.name}: trajectories, {plane.upper()} plane")
+    ax.legend(loc="best", fontsize=8)
+    ax.set_aspect("equal", adjustable="datalim")
+    return ax
+
+
+def plot_tracking_error(result, drone: int | None = None, ax=None):
+    """The paper's Figure 5: one follower's error to its slot on x, y, z over time."""
+    drone = result.scenario.tracked_follower if drone is None else drone
+    ax = ax or plt.figure(figsize=(7, 4)).gca()
+    error = slot_error(result)[:, drone]
+    for axis, name in enumerate("xyz"):
+        ax.plot(result.time, error[:, axis], label=f"{name} error")
+    tol = result.scenario.tolerance_m
+    ax.axhspan(-tol, tol, color="green", alpha=0.15, label=f"±{tol:g} m tolerance")
+    for name, start in result.phases[1:]:
+        ax.axvline(start, color="k", ls="--", lw=0.8)
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("position - slot (m)")
+    ax.set_title(f"follower {drone}: error to its slot")
+    ax.legend(fontsize=8)
+    return ax
+
+
+def plot_snapshots(result, times, plane: str = "xy"):
+    """Formation snapshots in the leader's frame (m relative to the leader) at the given times."""
+    fig, axes = plt.subplots(1, len(times), figsize=(4.5 * len(times), 4.2), squeeze=False)
+    a, b = _AXES[plane]
+    for ax, t in zip(axes[0], times):
+        k = int(np.argmin(np.abs(result.time - t)))
+        relative = result.position[k] - result.position[k, 0]
+        slots = result.slot_position[k] - result.position[k, 0]
+        ax.scatter(slots[1:, a], slots[1:, b], s=18, facecolors="none", edgecolors="gray", label="slots")
+        ax.scatter(relative[1:, a], relative[1:, b], s=5, c="tab:blue", label="followers")
+        ax.scatter([0], [0], s=30, c="k", marker="^", label="leader")
+        ax.set_title(f"t = {result.time[k]:.1f} s ({result.formation_names[result.formation_index[k]]})")
+        ax.set_xlabel(f"{'xyz'[a]} - leader (m)")
+        ax.set_aspect("equal", adjustable="datalim")
+    axes[0][0].set_ylabel(f"{'xyz'[b]} - leader (m)")
+    axes[0][0].legend(fontsize=7)
+    fig.tight_layout()
+    return fig
+
+
+def plot_formations(formations, plane: str = "xy"):
+    """Every template's slots (formation frame) side by side; ``formations`` is a list of Formation."""
+    fig, axes = plt.subplots(2, len(formations), figsize=(3.6 * len(formations), 6.5), squeeze=False)
+    for col, formation in enumerate(formations):
+        for row, (a, b) in enumerate([(0, 1), (0, 2)]):
+            ax = axes[row][col]
+            ax.scatter(formation.offsets[:, a], formation.offsets[:, b], s=6, c=formation.offsets[:, 2], cmap="viridis")
+            ax.scatter([0], [0], c="k", marker="^", s=30)
+            ax.set_title(f"{formation.name} ({formation.n_slots} slots), {'xyz'[a]}{'xyz'[b]}", fontsize=9)
+            ax.set_aspect("equal", adjustable="datalim")
+    fig.tight_layout()
+    return fig
+
+
+def save_figures(result, out_dir) -> list:
+    """The paper's figures as PNG: XOY and XOZ trajectories, the tracked error, snapshots if reconfigured."""
+    from pathlib import Path
+
+    out_dir = Path(out_dir)
+    written = []
+    for plane in ("xy", "xz"):
+        ax = plot_trajectories(result, plane)
+        written.append(_save(ax.figure, out_dir / f"trajectories_{plane}.png"))
+    written.append(_save(plot_tracking_error(result).figure, out_dir / "tracking_error.png"))
+    if len(result.phases) > 1:
+        switch = result.phases[1][1]
+        fig = plot_snapshots(result, [max(switch - 1.0, 0.0), switch, switch + 3.0, result.time[-1]])
+        written.append(_save(fig, out_dir / "snapshots.png"))
+    return written
+
+
+def _save(fig, path):
+    from .io import write_atomic
+
+    write_atomic(path, lambda h: fig.savefig(h, format="png", dpi=110))
+    plt.close(fig)
+    return path
