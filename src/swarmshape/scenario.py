@@ -151,8 +151,6 @@ class Scenario(_Model):
         for k, event in enumerate(self.events):
             if event.formation not in names:
                 raise ValueError(f"events.{k}.formation: {event.formation!r} is not among formations")
-            if event.at_s >= self.duration_s:
-                raise ValueError(f"events.{k}.at_s: {event.at_s} is not before duration_s ({self.duration_s})")
         if self.tracked_follower >= self.swarm.n_drones:
             raise ValueError(f"tracked_follower: {self.tracked_follower} is not a follower id (1..{self.swarm.n_drones - 1})")
         if self.duration_s / self.dt_s > 5e7:
@@ -167,8 +165,11 @@ class Scenario(_Model):
 def _problems(error: ValidationError) -> list[str]:
     lines = []
     for item in error.errors():
-        field = ".".join(str(p) for p in item["loc"]) or "scenario"
+        field = ".".join(str(p) for p in item["loc"])
         message = item["msg"].removeprefix("Value error, ")
+        if not field:  # cross-field checks name their field in the message
+            lines.append(message)
+            continue
         if item["type"] == "extra_forbidden":
             message = "unknown key"
         elif item["type"] == "finite_number":

@@ -1,0 +1,113 @@
+"""Leader guidance, control laws, actuators and dynamics."""
+
+import numpy as np
+import pytest
+
+from swarmshape.actuators import GRAVITY_MPS2, QuadrotorParams, attitude_from_thrust, rotor_speeds, thrust_vector
+from swarmshape.control import BrakingGains, VehicleParams, braking_law, paper_law
+from swarmshape.dynamics import SwarmState, step
+from swarmshape.leader import peak_acceleration, plan_leader
+
+
+def test_leader_reaches_target_position_and_velocity_within_limit():
+    p0, v0 = np.array([0, 0, 5000.0]), np.array([0, 0, 0.0])
+    p1 = np.array([4000, 6000, 0.0])
+    direction = (p1 - p0) / np.linalg.norm(p1 - p0)
+    v0, v1 = 200 * direction, 100 * direction
+    plan = plan_leader(p0, v0, p1, v1, max_accel_mps2=10.0)
+    position, velocity, _ = plan.state(plan.arrival_s)
+    np.testing.assert_allclose(position, p1, atol=1e-6)
+    np.testing.assert_allclose(velocity, v1, atol=1e-9)
+    np.testing.assert_allclose(plan.state(0)[0], p0)
+    times = np.linspace(0, plan.arrival_s, 2001)
+    accel = np.array([plan.state(t)[2] for t in times])
+    assert np.linalg.norm(accel, axis=1).max() <= 10.0 + 1e-9
+    assert peak_acceleration(p0, v0, p1, v1, plan.arrival_s - 0.01) > 10.0  # shortest time
+    # velocity is the derivative of position
+    h = 1e-4
+    numeric = (plan.state(12.0 + h)[0] - plan.state(12.0 - h)[0]) / (2 * h)
+    np.testing.assert_allclose(numeric, plan.state(12.0)[1], rtol=1e-6)
+    # after arrival: constant target velocity
+    np.testing.assert_allclose(plan.state(plan.arrival_s + 10)[0], p1 + 10 * v1, atol=1e-6)
+
+
+def test_leader_given_arrival_too_fast_is_an_error():
+    with pytest.raises(ValueError, match="leader.arrival_s"):
+        plan_leader([0, 0, 0], [0, 0, 0], [1000, 0, 0], [0, 0, 0], max_accel_mps2=1.0, arrival_s=5.0)
+
+
+def test_paper_law_matches_formula_and_caps():
+    params = VehicleParams(max_accel_mps2=10.0)
+    position = np.array([[0, 0, 0.0], [0, 0, 0.0]])
+    velocity = np.array([[0, 0, 0.0], [1, 0, 0.0]])
+    target = np.array([[1, 0, 0.0], [1000, 0, 0.0]])
+    accel = paper_law(position, velocity, target, 1.0, params)
+    # drone 0: v_des = 1 m/s, |Δv|/Δt = 1 m/s^2 < a_max -> exactly 1 m/s^2 along x
+    np.testing.assert_allclose(accel[0], [1.0, 0, 0], atol=1e-8)
+    # drone 1: saturated at a_max along v_des - v
+    np.testing.assert_allclose(accel[1], [10.0, 0, 0], atol=1e-8)
+
+
+def test_braking_law_respects_limit_and_holds_slot():
+    rng = np.random.default_rng(0)
+    params = VehicleParams(max_accel_mps2=50.0)
+    position = rng.normal(0, 500, (200, 3))
+    velocity = rng.normal(0, 100, (200, 3))
+    accel = braking_law(position, velocity, np.zeros((200, 3)), np.zeros(3), np.zeros(3), params)
+    assert np.linalg.norm(accel, axis=1).max() <= 50.0 + 1e-9
+    # at the slot, moving with it: only the feed-forward acceleration remains
+    slot_v, slot_a = np.array([100.0, 0, 0]), np.array([0, 1.0, 0])
+    a = braking_law(np.zeros((1, 3)), slot_v[None], np.zeros((1, 3)), slot_v, slot_a, params)
+    np.testing.assert_allclose(a[0], slot_a)
+
+
+@pytest.mark.parametrize("law", ["paper", "braking"])
+def test_single_follower_converges_and_braking_does_not_overshoot(law):
+    params = VehicleParams(max_accel_mps2=20.0)
+    state = SwarmState(0.0, np.array([[-500.0, 0, 0]]), np.zeros((1, 3)))
+    dt, overshoot = 0.01, 0.0
+    for k in range(6000):
+        if k % 5 == 0:
+            if law == "paper":
+                a = paper_law(state.position, state.velocity, np.zeros((1, 3)), 1.0, params)
+            else:
+                a = braking_law(state.position, state.velocity, np.zeros((1, 3)), np.zeros(3), np.zeros(3), params)
+        state = step(state, a, dt)
+        overshoot = max(overshoot, state.position[0, 0])
+    assert abs(state.position[0, 0]) < 0.1
+    if law == "braking":
+        assert overshoot < 0.5
+    else:
+        assert overshoot > 100.0  # the paper's law overshoots under saturation (262 m here)
+
+
+def test_dynamics_exact_for_constant_acceleration_and_speed_cap():
+    state = SwarmState(0.0, np.zeros((2, 3)), np.array([[1.0, 0, 0], [0, 2.0, 0]]))
+    accel = np.array([[0, 0, 3.0], [1.0, 0, 0]])
+    for _ in range(100):
+        state = step(state, accel, 0.01)
+    t = 1.0
+    expected = np.array([[1.0 * t, 0, 1.5 * t * t], [0.5 * t * t, 2.0 * t, 0]])
+    np.testing.assert_allclose(state.position, expected, atol=1e-12)
+    assert state.t == pytest.approx(1.0)
+    capped = step(state, np.array([[0, 0, 1000.0], [0, 0, 0]]), 1.0, max_speed_mps=5.0)
+    assert np.linalg.norm(capped.velocity, axis=1).max() == pytest.approx(5.0)
+
+
+def test_thrust_attitude_and_rotor_speeds():
+    accel = np.array([[0, 0, 0.0], [GRAVITY_MPS2, 0, 0]])
+    force = thrust_vector(accel, 2.0, gravity_compensation=True)
+    np.testing.assert_allclose(force[0], [0, 0, 2 * GRAVITY_MPS2])
+    np.testing.assert_allclose(thrust_vector(accel, 2.0, False)[1], [2 * GRAVITY_MPS2, 0, 0])
+    thrust, roll, pitch = attitude_from_thrust(force, 0.0)
+    assert roll[0] == pytest.approx(0) and pitch[0] == pytest.approx(0)
+    assert pitch[1] == pytest.approx(np.pi / 4) and roll[1] == pytest.approx(0, abs=1e-12)
+    # flying north (yaw 90 deg) and accelerating north is also pure pitch
+    _, roll_n, pitch_n = attitude_from_thrust(np.array([[0, 1.0, 1.0]]), np.pi / 2)
+    assert pitch_n[0] == pytest.approx(np.pi / 4) and roll_n[0] == pytest.approx(0, abs=1e-12)
+    params = QuadrotorParams()
+    omega, saturated = rotor_speeds(thrust, params)
+    np.testing.assert_allclose(params.thrust_coefficient * (omega ** 2).sum(axis=1), thrust)
+    assert not saturated.any()
+    _, saturated = rotor_speeds(np.array([1e6]), params)
+    assert saturated.all()

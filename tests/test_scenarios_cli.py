@@ -1,0 +1,126 @@
+"""Scenario files, determinism, and the CLI end to end (bad configs included)."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from swarmshape.cli import main
+from swarmshape.scenario import ScenarioError, builtin_scenarios, load_scenario, scenario_from_dict
+from swarmshape.simulation import simulate
+
+ROOT = Path(__file__).resolve().parents[1]
+SCENARIO_FILES = sorted((ROOT / "scenarios").glob("*.toml"))
+SHORT = ["duration_s=1.0", "swarm.n_drones=12"]
+
+
+def test_builtin_scenarios_exist():
+    assert {p.name for p in builtin_scenarios().values()} <= {p.name for p in SCENARIO_FILES}
+
+
+@pytest.mark.parametrize("path", SCENARIO_FILES, ids=lambda p: p.name)
+def test_every_scenario_file_runs_a_few_steps(path):
+    scenario = load_scenario(path, ["duration_s=0.5"])
+    result = simulate(scenario)
+    assert result.position.shape == (6, scenario.swarm.n_drones, 3)
+    assert np.isfinite(result.position).all()
+    summary = result.summary()
+    assert summary["n_drones"] == scenario.swarm.n_drones
+    assert summary["assignment_solves"] == 11  # every 0.05 s, t = 0 included
+
+
+def test_same_seed_identical_summary_and_trajectories(tmp_path):
+    for run in ("a", "b"):
+        assert main(["run", "exp2", "--out", str(tmp_path / run), "--quiet", "--no-figures",
+                     "--set", "duration_s=2.0", "--set", "events=[{at_s=1.0, formation='lines'}]"]) == 0
+    a = json.loads((tmp_path / "a" / "summary.json").read_text())
+    b = json.loads((tmp_path / "b" / "summary.json").read_text())
+    for summary in (a, b):
+        summary.pop("wall_time_s"), summary.pop("assignment_solve_ms")
+    assert a == b
+    assert (tmp_path / "a" / "trajectories.csv").read_bytes() == (tmp_path / "b" / "trajectories.csv").read_bytes()
+    c = tmp_path / "c"
+    main(["run", "exp2", "--out", str(c), "--quiet", "--no-figures", "--set", "duration_s=2.0",
+          "--set", "seed=9", "--set", "swarm.initial_spread_m=5.0"])
+    assert (c / "trajectories.csv").read_bytes() != (tmp_path / "a" / "trajectories.csv").read_bytes()
+
+
+def test_cli_end_to_end_writes_contract(tmp_path):
+    out = tmp_path / "run"
+    command = [sys.executable, "-m", "swarmshape.cli", "run", "exp1", "--out", str(out), "--quiet"] + \
+              [x for s in SHORT + ["tolerance_m=50.0"] for x in ("--set", s)]
+    done = subprocess.run(command, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    summary = json.loads((out / "summary.json").read_text())
+    for key in ["scenario", "seed", "n_drones", "duration_s", "dt_s", "control_period_s", "tolerance_m", "phases",
+                "tracked_follower", "min_separation_m", "min_separation_at_s", "safety_distance_m", "close_pairs",
+                "reassignments", "assignment_solve_ms", "total_path_length_m", "max_path_length_m",
+                "max_thrust_n", "wall_time_s"]:
+        assert key in summary
+    assert summary["n_drones"] == 12 and summary["phases"][0]["formation"] == "v"
+    assert set(summary["tracked_follower"]) == {"id", "initial_error_m", "convergence_s"}
+    header = (out / "trajectories.csv").read_text().splitlines()[0]
+    assert header == "time_s,drone,x_m,y_m,z_m,vx_mps,vy_mps,vz_mps,slot"
+    assert len((out / "trajectories.csv").read_text().splitlines()) == 1 + 11 * 12
+    for png in ("trajectories_xy.png", "trajectories_xz.png", "tracking_error.png"):
+        assert (out / png).read_bytes()[:4] == b"\x89PNG"
+    assert "min separation" in done.stdout
+
+
+BAD = [
+    (["--set", "vehicle.mass_kg=-1"], "vehicle.mass_kg"),
+    (["--set", "dt_s=0"], "dt_s"),
+    (["--set", "formations.v.spacing_m=nan"], "formations.v.spacing_m"),
+    (["--set", "swarm.n_drones=1"], "swarm.n_drones"),
+    (["--set", "swarm.n_drones='many'"], "swarm.n_drones"),
+    (["--set", "vehicle.wings=2"], "vehicle.wings: unknown key"),
+    (["--set", "formation='star'"], "formation"),
+    (["--set", "control.law='pid'"], "control.law"),
+    (["--set", "control_period_s=0.001"], "control_period_s"),
+    (["--set", "tracked_follower=500"], "tracked_follower"),
+]
+
+
+@pytest.mark.parametrize("args,field", BAD, ids=[b[1] for b in BAD])
+def test_bad_config_exit_2_one_line_naming_field(args, field, capsys, tmp_path):
+    assert main(["run", "exp1", "--quiet", "--out", str(tmp_path)] + args) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) >= 1 and all(line.startswith("swarmshape:") for line in err)
+    assert any(field in line for line in err)
+    assert "Traceback" not in "".join(err)
+
+
+def test_bad_toml_and_missing_file(tmp_path, capsys):
+    broken = tmp_path / "broken.toml"
+    broken.write_text("name = \n")
+    assert main(["run", str(broken), "--quiet"]) == 2
+    assert "not valid TOML" in capsys.readouterr().err
+    assert main(["run", str(tmp_path / "none.toml"), "--quiet"]) == 2
+    assert "not a built-in scenario" in capsys.readouterr().err
+
+
+def test_scenario_error_lists_every_problem():
+    data = {"name": "x", "duration_s": -1, "formation": "v", "swarm": {"n_drones": 5},
+            "leader": {"start_m": [0, 0, 0], "start_speed_mps": 1, "target_m": [1, 0, 0], "target_speed_mps": 1},
+            "formations": {"v": {"shape": "v", "spacing_m": 0}}}
+    with pytest.raises(ScenarioError) as info:
+        scenario_from_dict(data)
+    fields = " ".join(info.value.problems)
+    assert "duration_s" in fields and "formations.v.spacing_m" in fields
+
+
+def test_csv_formation(tmp_path):
+    csv = tmp_path / "offsets.csv"
+    csv.write_text("x,y,z\n" + "\n".join(f"{-10.0 * k},0,0" for k in range(1, 12)) + "\n")
+    scenario = load_scenario(ROOT / "scenarios" / "exp1-v-formation.toml",
+                             SHORT + ["formations.v.shape='csv'", f"formations.v.path='{csv}'"])
+    result = simulate(scenario)
+    assert result.slot_of[-1, 1:].max() == 10
+    short = tmp_path / "short.csv"
+    short.write_text("0,0,1\n")
+    with pytest.raises(ScenarioError, match="1 slots for 11 followers"):
+        simulate(load_scenario(ROOT / "scenarios" / "exp1-v-formation.toml",
+                               SHORT + ["formations.v.shape='csv'", f"formations.v.path='{short}'"]))
