@@ -9,8 +9,11 @@ and a suboptimal answer is marked instead of being timed as if it were correct.
 
 Cost kinds: ``euclidean`` and ``squared`` — distances (m, m^2) from a Gaussian cloud
 (sigma = 200 m, the paper's Experiment 1) to a 3-layer V (60 deg, 50 m layers, 100 m spacing);
-``uniform`` — U(0, 1). "ours warm": the slots then move 20 m and each drone up to 2 m; our solver
-starts from the previous matching and duals (timed on the solver call, matrix given).
+``uniform`` — U(0, 1). Warm starts: the slots then move 20 m and each drone up to 2 m (uniform:
+every entry grows by U(0, 0.01)); "ours warm" is the solver alone on the given matrix, starting
+from the previous matching and duals; "assign warm" is the whole ``assign(positions, slots,
+warm_start=previous)`` call, building the cost matrix included (for squared costs it solves the
+translation-invariant centred form, see ``swarmshape.assignment.api._centred_squared``).
 """
 
 from __future__ import annotations
@@ -26,7 +29,7 @@ import time
 import numpy as np
 from scipy.optimize import linear_sum_assignment as scipy_lsa
 
-from swarmshape.assignment import km, linear_sum_assignment
+from swarmshape.assignment import assign, cost_matrix, km, linear_sum_assignment
 from swarmshape.formations import v_formation
 
 try:
@@ -43,20 +46,20 @@ LAP_LARGE = 1e6  # lap 0.5.13 mishandles costs above its internal LARGE: scale b
 
 
 def make_instances(n, kind, rng):
+    """(matrix before, matrix after, geometry after or None, assign() result before or None)."""
     if kind == "uniform":
         before = rng.random((n, n))
         after = before + rng.random((n, n)) * 0.01
-        return before, after
+        return before, after, None, None
     positions = rng.normal(0.0, 200.0, (n, 3))
     slots = v_formation(n).offsets
     moved_slots = slots + np.array([20.0, 0.0, 0.0])
     step = rng.normal(size=(n, 3))
     step *= (rng.random(n) * 2.0 / np.linalg.norm(step, axis=1))[:, None]
     moved_positions = positions + step
-    power = 1 if kind == "euclidean" else 2
-    def dist(p, s):
-        return np.linalg.norm(s[None] - p[:, None], axis=2) ** power
-    return np.ascontiguousarray(dist(positions, slots)), np.ascontiguousarray(dist(moved_positions, moved_slots))
+    objective = "sum" if kind == "euclidean" else "sum_squared"
+    return (cost_matrix(positions, slots, objective), cost_matrix(moved_positions, moved_slots, objective),
+            (moved_positions, moved_slots, objective), assign(positions, slots, objective=objective))
 
 
 def timed(function, repeats):
@@ -72,13 +75,17 @@ def total(cost, cols):
     return float(cost[np.arange(cost.shape[0]), cols].sum())
 
 
-def run_peers(cost, before, repeats, n):
+def run_peers(cost, before, geometry, previous, repeats, n):
     """{solver: (seconds or None, total)} for one matrix."""
     out = {}
     out["scipy"] = timed(lambda: scipy_lsa(cost)[1], repeats)
     out["ours cold"] = timed(lambda: linear_sum_assignment(cost)[1], repeats)
     cols0, _, v0 = km.solve_cold(before)
     out["ours warm"] = timed(lambda: km.solve_warm(cost, cols0, v0)[0], repeats)
+    if geometry is not None:
+        positions, slots, objective = geometry
+        out["assign warm"] = timed(lambda: assign(positions, slots, objective=objective, warm_start=previous).slot_of,
+                                   repeats)
     if lap is not None:
         scale = LAP_LARGE / 10 / max(cost.max(), 1e-300)
         scaled = cost * scale if cost.max() * 1.0 > LAP_LARGE / 10 else cost
@@ -117,11 +124,11 @@ def main(argv=None):
     rng = np.random.default_rng(args.seed)
     linear_sum_assignment(np.eye(3))  # compile outside the timings
     km.solve_warm(np.eye(3), np.arange(3), np.zeros(3))
-    print(f"{'n':>5} {'kind':<10} {'solver':<10} {'median s':>10} {'x scipy':>8}  note")
+    print(f"{'n':>5} {'kind':<10} {'solver':<11} {'median s':>10} {'x scipy':>8}  note")
     for n in args.sizes:
         for kind in args.kinds:
-            before, after = make_instances(n, kind, rng)
-            results = run_peers(after, before, args.repeats, n)
+            before, after, geometry, previous = make_instances(n, kind, rng)
+            results = run_peers(after, before, geometry, previous, args.repeats, n)
             optimum = results["scipy"][1]
             scipy_s = results["scipy"][0]
             for name, (seconds, value) in results.items():
@@ -129,7 +136,7 @@ def main(argv=None):
                 ok = excess <= 1e-9 * max(1.0, abs(optimum))
                 note = "" if ok else f"SUBOPTIMAL by {excess:.6g}: not timed"
                 shown = f"{seconds:10.4f} {seconds / scipy_s:8.2f}" if ok else f"{'-':>10} {'-':>8}"
-                print(f"{n:>5} {kind:<10} {name:<10} {shown}  {note}", flush=True)
+                print(f"{n:>5} {kind:<10} {name:<11} {shown}  {note}", flush=True)
     first, cached = compile_times()
     print(f"\nfirst call in a fresh process: {first:.2f} s with an empty numba cache, "
           f"{cached:.2f} s with the cache filled (import included)")

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -48,6 +48,8 @@ class Assignment:
     total_distance_m: float
     max_distance_m: float
     n_reaugmented: int
+    #: Slot labels of the matrix the solver actually saw (see ``_centred_squared``), for warm starts.
+    solver_slot_duals: np.ndarray | None = field(default=None, repr=False)
 
     @property
     def n_drones(self) -> int:
@@ -82,17 +84,38 @@ def validate_points(points, name: str, what: str) -> np.ndarray:
     return array
 
 
+def _centred_squared(positions, slots):
+    """Square SUM_SQUARED problems are solved on ``K_ij = -2 (p_i - p̄)·(s_j - s̄)``.
+
+    ``||p_i - s_j||^2 = K_ij + r_i + q_j`` with ``r_i = |p̃_i|^2 + 2D·p̃_i + |D|^2`` and
+    ``q_j = |s̃_j|^2 - 2D·s̃_j`` (``p̃, s̃`` centred, ``D = p̄ - s̄``). In a square problem every row
+    and column is matched once, so row and column terms do not change the optimal matching; and
+    ``K`` does not change when the swarm or the formation translates, so a warm start after the
+    formation moves 20 m finds its old matching still tight. Returns ``K, r, q``.
+    """
+    p_mean, s_mean = positions.mean(axis=0), slots.mean(axis=0)
+    p_c, s_c, offset = positions - p_mean, slots - s_mean, p_mean - s_mean
+    kernel = -2.0 * (p_c @ s_c.T)
+    row = np.einsum("ij,ij->i", p_c, p_c) + 2.0 * p_c @ offset + offset @ offset
+    col = np.einsum("ij,ij->i", s_c, s_c) - 2.0 * s_c @ offset
+    return kernel, row, col
+
+
 def _solver_cost(positions, slots, objective, transform, forbidden):
-    """The matrix to minimise, and the distance matrix (m) for reporting."""
+    """The matrix to minimise, the objective's matrix, distances (m), and dual shifts (or None)."""
     base = cost_matrix(positions, slots, objective)
     distances = base if objective is not Objective.SUM_SQUARED else np.sqrt(base)
+    shifts = None
     if transform is Transform.PAPER:
         solver = -paper_weights(distances)
+    elif objective is Objective.SUM_SQUARED and positions.shape[0] == slots.shape[0]:
+        solver, row, col = _centred_squared(positions, slots)
+        shifts = (row, col)
     else:
         solver = base.copy()
     if forbidden is not None:
         solver[forbidden] = np.inf
-    return solver, base, distances
+    return np.ascontiguousarray(solver), base, distances, shifts
 
 
 def _oriented_solve(cost, warm_start):
@@ -109,7 +132,7 @@ def _oriented_solve(cost, warm_start):
             labels = warm_start.drone_duals
         else:
             previous = warm_start.slot_of
-            labels = warm_start.slot_duals
+            labels = warm_start.solver_slot_duals
         match, row_labels, col_labels, n_reaugmented = km.solve_warm(inner, previous, labels)
     if not transposed:
         return match, row_labels, col_labels, n_reaugmented
@@ -187,7 +210,7 @@ def assign(positions, slots, *, objective: Objective | str = Objective.SUM,
             raise ValueError(f"forbidden: expected a bool array of shape ({n}, {m}), got "
                              f"{forbidden.dtype} {forbidden.shape}")
     priority = _validate_priority(slot_priority, m)
-    cost, base, distances = _solver_cost(positions, slots, objective, transform, forbidden)
+    cost, base, distances, shifts = _solver_cost(positions, slots, objective, transform, forbidden)
     warm = _usable_warm_start(warm_start, n, m, objective, transform, priority)
     try:
         if priority is not None and n < m:
@@ -201,7 +224,11 @@ def assign(positions, slots, *, objective: Objective | str = Objective.SUM,
             slot_of, drone_duals, slot_duals, n_reaugmented = _oriented_solve(cost, warm)
     except km.InfeasibleError:
         raise ValueError("forbidden: no assignment avoids every forbidden (drone, slot) pair") from None
-    return _result(slot_of, base, distances, objective, transform, drone_duals, slot_duals, n_reaugmented)
+    solver_slot_duals = slot_duals
+    if shifts is not None:  # report duals of the objective's own matrix
+        drone_duals, slot_duals = drone_duals + shifts[0], slot_duals + shifts[1]
+    result = _result(slot_of, base, distances, objective, transform, drone_duals, slot_duals, n_reaugmented)
+    return replace(result, solver_slot_duals=solver_slot_duals)
 
 
 def _validate_priority(slot_priority, m):

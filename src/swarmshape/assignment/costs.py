@@ -11,6 +11,7 @@ from __future__ import annotations
 import enum
 
 import numpy as np
+from numba import njit
 
 __all__ = ["Objective", "Transform", "cost_matrix", "PAPER_EPSILON_M"]
 
@@ -82,10 +83,23 @@ def squared_distance_matrix(positions: np.ndarray, slots: np.ndarray) -> np.ndar
     """Squared distances ``||slots_j - positions_i||^2`` (m^2), shape ``(N, M)``.
 
     Computed by explicit differences (not the ``|a|^2 - 2ab + |b|^2`` expansion), so coincident
-    points give exactly 0 and nearby points keep their precision.
+    points give exactly 0 and nearby points keep their precision; compiled, with no (N, M, 3)
+    temporary.
     """
-    difference = slots[None, :, :] - positions[:, None, :]
-    return np.einsum("ijk,ijk->ij", difference, difference)
+    return _squared_distances(np.ascontiguousarray(positions, dtype=np.float64),
+                              np.ascontiguousarray(slots, dtype=np.float64))
+
+
+@njit(cache=True)
+def _squared_distances(positions, slots):
+    n, m = positions.shape[0], slots.shape[0]
+    out = np.empty((n, m))
+    for i in range(n):
+        px, py, pz = positions[i, 0], positions[i, 1], positions[i, 2]
+        for j in range(m):
+            dx, dy, dz = slots[j, 0] - px, slots[j, 1] - py, slots[j, 2] - pz
+            out[i, j] = dx * dx + dy * dy + dz * dz
+    return out
 
 
 def cost_matrix(positions: np.ndarray, slots: np.ndarray, objective: Objective | str = Objective.SUM) -> np.ndarray:
