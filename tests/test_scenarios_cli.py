@@ -124,3 +124,18 @@ def test_csv_formation(tmp_path):
     with pytest.raises(ScenarioError, match="1 slots for 11 followers"):
         simulate(load_scenario(ROOT / "scenarios" / "exp1-v-formation.toml",
                                SHORT + ["formations.v.shape='csv'", f"formations.v.path='{short}'"]))
+
+
+@pytest.mark.parametrize("overrides,expect_changes", [
+    (["assignment.policy='on_change'"], False),
+    (["assignment.hysteresis_m=1e9"], False),
+    ([], True),
+])
+def test_assignment_policy_and_hysteresis_control_slot_changes(overrides, expect_changes):
+    scenario = load_scenario(ROOT / "scenarios" / "exp1-v-formation.toml",
+                             ["duration_s=3.0", "swarm.n_drones=30"] + overrides)
+    result = simulate(scenario)
+    assert (result.slot_changes.shape[0] > 0) == expect_changes
+    # every follower always holds a distinct slot
+    held = result.slot_of[:, 1:]
+    assert (held >= 0).all() and all(np.unique(row).size == row.size for row in held)
