@@ -2,14 +2,14 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from . import km
 from .bottleneck import bottleneck_threshold
 from .costs import Objective, Transform, cost_matrix, paper_weights
-from .lsa import solve_min_cost
+from .lsa import solve_oriented
 
 __all__ = ["Assignment", "assign", "verify", "validate_points"]
 
@@ -118,29 +118,6 @@ def _solver_cost(positions, slots, objective, transform, forbidden):
     return np.ascontiguousarray(solver), base, distances, shifts
 
 
-def _oriented_solve(cost, warm_start):
-    """Solve ``cost`` (N, M) in the orientation the solver needs; returns match and duals (N,), (M,)."""
-    n, m = cost.shape
-    transposed = n > m
-    inner = np.ascontiguousarray(cost.T) if transposed else cost
-    if warm_start is None:
-        match, row_labels, col_labels = km.solve_cold(inner)
-        n_reaugmented = inner.shape[0]
-    else:
-        if transposed:
-            previous = warm_start.drone_of_slot(m)
-            labels = warm_start.drone_duals
-        else:
-            previous = warm_start.slot_of
-            labels = warm_start.solver_slot_duals
-        match, row_labels, col_labels, n_reaugmented = km.solve_warm(inner, previous, labels)
-    if not transposed:
-        return match, row_labels, col_labels, n_reaugmented
-    slot_of = np.full(n, -1, dtype=np.int64)
-    slot_of[match] = np.arange(m)
-    return slot_of, col_labels, row_labels, n_reaugmented
-
-
 def _priority_solve(cost, priority):
     """N < M with slot priorities: the N most important slots are filled first, exactly.
 
@@ -221,14 +198,15 @@ def assign(positions, slots, *, objective: Objective | str = Objective.SUM,
                 inner = cost if n <= m else cost.T
                 threshold = bottleneck_threshold(np.ascontiguousarray(inner))
                 cost = np.where(cost <= threshold, cost, np.inf)
-            slot_of, drone_duals, slot_duals, n_reaugmented = _oriented_solve(cost, warm)
+            previous = None if warm is None else (warm.slot_of, warm.drone_duals, warm.solver_slot_duals)
+            slot_of, drone_duals, slot_duals, n_reaugmented = solve_oriented(cost, previous)
     except km.InfeasibleError:
         raise ValueError("forbidden: no assignment avoids every forbidden (drone, slot) pair") from None
     solver_slot_duals = slot_duals
     if shifts is not None:  # report duals of the objective's own matrix
         drone_duals, slot_duals = drone_duals + shifts[0], slot_duals + shifts[1]
-    result = _result(slot_of, base, distances, objective, transform, drone_duals, slot_duals, n_reaugmented)
-    return replace(result, solver_slot_duals=solver_slot_duals)
+    return _result(slot_of, base, distances, objective, transform, drone_duals, slot_duals, n_reaugmented,
+                   solver_slot_duals)
 
 
 def _validate_priority(slot_priority, m):
@@ -257,7 +235,8 @@ def _usable_warm_start(warm_start, n, m, objective, transform, priority):
     return warm_start
 
 
-def _result(slot_of, base, distances, objective, transform, drone_duals, slot_duals, n_reaugmented):
+def _result(slot_of, base, distances, objective, transform, drone_duals, slot_duals, n_reaugmented,
+            solver_slot_duals):
     assigned = np.nonzero(slot_of >= 0)[0]
     moved = distances[assigned, slot_of[assigned]]
     if objective is Objective.BOTTLENECK:
@@ -268,7 +247,7 @@ def _result(slot_of, base, distances, objective, transform, drone_duals, slot_du
         slot_of=slot_of.astype(np.int64), cost=cost, objective=objective, transform=transform,
         drone_duals=drone_duals, slot_duals=slot_duals,
         total_distance_m=float(moved.sum()), max_distance_m=float(moved.max()) if moved.size else 0.0,
-        n_reaugmented=int(n_reaugmented),
+        n_reaugmented=int(n_reaugmented), solver_slot_duals=solver_slot_duals,
     )
 
 

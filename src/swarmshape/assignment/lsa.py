@@ -6,7 +6,7 @@ import numpy as np
 
 from . import km
 
-__all__ = ["linear_sum_assignment", "as_cost_matrix", "solve_min_cost"]
+__all__ = ["linear_sum_assignment", "as_cost_matrix", "solve_oriented"]
 
 
 def as_cost_matrix(cost_matrix, *, maximize: bool = False, name: str = "cost matrix") -> np.ndarray:
@@ -33,17 +33,46 @@ def as_cost_matrix(cost_matrix, *, maximize: bool = False, name: str = "cost mat
     return cost
 
 
-def solve_min_cost(cost: np.ndarray):
-    """Minimum-cost matching of a validated ``(n, m)`` matrix in its own orientation.
+def solve_oriented(cost: np.ndarray, warm=None):
+    """Minimum-cost matching of a validated ``(n, m)`` matrix, in whichever orientation it has.
 
-    Returns ``(match, row_labels, col_labels)`` where ``match[i]`` is the column of row ``i`` when
-    ``n <= m``; for ``n > m`` the matrix is solved transposed and ``match[j]`` is the row of
-    column ``j``. Raises :class:`~swarmshape.assignment.km.InfeasibleError`.
+    The solver needs ``n <= m``, so a taller matrix is solved transposed and mapped back.
+
+    Parameters
+    ----------
+    cost : (n, m) float64 C-contiguous ndarray
+    warm : (col_of_row, row_labels, col_labels), optional
+        A previous result of this function for a matrix of the same shape: ``col_of_row`` (n,)
+        with -1 for unmatched rows, and the labels of rows and columns.
+
+    Returns
+    -------
+    col_of_row : (n,) int64 — column of each row, -1 where unmatched (only when n > m)
+    row_labels, col_labels : (n,), (m,) float64 — dual potentials
+    n_reaugmented : int — rows (of the solved orientation) that were augmented
+
+    Raises :class:`~swarmshape.assignment.km.InfeasibleError`.
     """
-    if cost.shape[0] <= cost.shape[1]:
-        return km.solve_cold(cost)
-    match, col_labels, row_labels = km.solve_cold(np.ascontiguousarray(cost.T))
-    return match, row_labels, col_labels
+    n, m = cost.shape
+    transposed = n > m
+    inner = np.ascontiguousarray(cost.T) if transposed else cost
+    if warm is None:
+        match, inner_rows, inner_cols = km.solve_cold(inner)
+        n_reaugmented = inner.shape[0]
+    else:
+        col_of_row, row_labels, col_labels = warm
+        if transposed:
+            previous = np.full(m, -1, dtype=np.int64)
+            matched = col_of_row >= 0
+            previous[col_of_row[matched]] = np.nonzero(matched)[0]
+            match, inner_rows, inner_cols, n_reaugmented = km.solve_warm(inner, previous, row_labels)
+        else:
+            match, inner_rows, inner_cols, n_reaugmented = km.solve_warm(inner, col_of_row, col_labels)
+    if not transposed:
+        return match, inner_rows, inner_cols, n_reaugmented
+    col_of_row = np.full(n, -1, dtype=np.int64)
+    col_of_row[match] = np.arange(m)
+    return col_of_row, inner_cols, inner_rows, n_reaugmented
 
 
 def linear_sum_assignment(cost_matrix, maximize: bool = False):
@@ -80,8 +109,6 @@ def linear_sum_assignment(cost_matrix, maximize: bool = False):
     n, m = cost.shape
     if n == 0 or m == 0:
         return np.empty(0, dtype=np.int64), np.empty(0, dtype=np.int64)
-    match, _, _ = solve_min_cost(cost)
-    if n <= m:
-        return np.arange(n, dtype=np.int64), match
-    order = np.argsort(match, kind="stable")
-    return match[order].astype(np.int64), order.astype(np.int64)
+    col_of_row = solve_oriented(cost)[0]
+    rows = np.nonzero(col_of_row >= 0)[0].astype(np.int64)
+    return rows, col_of_row[rows]
