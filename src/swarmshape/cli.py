@@ -24,6 +24,8 @@ def _parser() -> argparse.ArgumentParser:
                      help="override a scenario value, e.g. --set control.law=paper (repeatable)")
     run.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     run.add_argument("--quiet", action="store_true", help="no progress bar")
+    check = sub.add_parser("check", help="print the safety report of a finished run (exit 1 if a limit failed)")
+    check.add_argument("out", type=Path, help="a run's output folder (holding summary.json)")
     forms = sub.add_parser("formations", help="draw every formation template to a PNG")
     forms.add_argument("--out", type=Path, default=Path("runs/formations.png"))
     forms.add_argument("--slots", type=int, default=119)
@@ -75,24 +77,28 @@ def _run(args) -> int:
 
         def progress(done, total):
             bar.update(done - bar.n)
+    status = 0
     try:
         result = simulate(scenario, progress=progress)
-    except (SimulationError, ScenarioError, ValueError) as error:
+    except SimulationError as error:
+        print(f"swarmshape: {args.scenario}: {error}; writing what was simulated", file=sys.stderr)
+        result, status = error.partial, (130 if error.interrupted else 1)
+    except (ScenarioError, ValueError) as error:
         print(f"swarmshape: {args.scenario}: {error}", file=sys.stderr)
-        return 2 if isinstance(error, (ScenarioError, ValueError)) and not isinstance(error, SimulationError) else 1
+        return 2
     finally:
         if bar is not None:
             bar.close()
     summary = result.summary()
     write_summary(summary, out)
     write_trajectories(result, out)
-    if not args.no_figures:
+    if not args.no_figures and result.time.size > 1:
         from .plotting import save_figures
 
         save_figures(result, out)
     print(_summary_table(summary))
     print(f"wrote {out}/summary.json, trajectories.npz/.csv" + ("" if args.no_figures else ", figures (*.png)"))
-    return 0
+    return status
 
 
 def _formations(args) -> int:
@@ -113,6 +119,10 @@ def main(argv=None) -> int:
     args = _parser().parse_args(argv)
     if args.command == "run":
         return _run(args)
+    if args.command == "check":
+        from .report import check_report
+
+        return check_report(args.out)
     return _formations(args)
 
 

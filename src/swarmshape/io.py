@@ -32,8 +32,19 @@ def write_atomic(path: Path, write) -> Path:
 
 
 def write_summary(summary: dict, out_dir: Path) -> Path:
-    text = json.dumps(summary, indent=2, allow_nan=False, default=_plain).encode() + b"\n"
+    text = json.dumps(_finite(summary), indent=2, allow_nan=False, default=_plain).encode() + b"\n"
     return write_atomic(Path(out_dir) / "summary.json", lambda h: h.write(text))
+
+
+def _finite(value):
+    """JSON has no inf/NaN: write them as null."""
+    if isinstance(value, dict):
+        return {k: _finite(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_finite(v) for v in value]
+    if isinstance(value, (float, np.floating)) and not np.isfinite(value):
+        return None
+    return value
 
 
 def _plain(value):
@@ -49,7 +60,8 @@ def write_trajectories(result, out_dir: Path) -> tuple[Path, Path]:
                   accel_mps2=result.accel, thrust_n=result.thrust, slot_of=result.slot_of,
                   slot_position_m=result.slot_position, formation_index=result.formation_index,
                   formation_names=np.array(result.formation_names), slot_changes=result.slot_changes,
-                  close_pairs=result.close_pairs, path_length_m=result.path_length_m)
+                  close_pairs=result.close_pairs, path_length_m=result.path_length_m,
+                  leader_id=result.leader_id, alive=result.alive)
     npz = write_atomic(out_dir / "trajectories.npz", lambda h: np.savez_compressed(h, **arrays))
     n_frames, n_drones = result.slot_of.shape
     table = np.column_stack([

@@ -33,7 +33,7 @@ def settle_time(time: np.ndarray, error: np.ndarray, tolerance: float) -> float 
 def phase_metrics(result) -> list[dict]:
     """One dict per formation phase: ``formation, start_s, assembled_s, max_error_after_assembly_m``."""
     tolerance = result.scenario.tolerance_m
-    distance = np.linalg.norm(slot_error(result)[:, 1:], axis=2)  # followers only
+    distance = np.linalg.norm(slot_error(result), axis=2)  # NaN for drones without a slot
     phases = []
     for k, (name, start) in enumerate(result.phases):
         end = result.phases[k + 1][1] if k + 1 < len(result.phases) else math.inf
@@ -68,13 +68,37 @@ def tracked_follower(result) -> dict:
     }
 
 
+def fault_recovery(result, phases: list[dict]) -> list[dict]:
+    """Each fault with its recovery time: the ``assembled_s`` of the phase it started."""
+    by_start = {p["start_s"]: p for p in phases}
+    out = []
+    for fault in result.faults:
+        phase = by_start.get(round(float(fault["at_s"]), 6))
+        out.append({**fault, "recovery_s": None if phase is None else phase["assembled_s"]})
+    return out
+
+
+def steady_error(result, phases: list[dict]) -> dict:
+    """Followers' distance to their slots (m) after the first phase assembled: mean, p95, max."""
+    distance = np.linalg.norm(slot_error(result), axis=2)
+    first = phases[0]["assembled_s"] if phases else None
+    frames = result.time >= (first if first is not None else 0.0) + (phases[0]["start_s"] if phases else 0.0)
+    values = distance[frames][~np.isnan(distance[frames])]
+    if values.size == 0:
+        return {"mean_m": None, "p95_m": None, "max_m": None}
+    return {"mean_m": float(values.mean()), "p95_m": float(np.percentile(values, 95)), "max_m": float(values.max())}
+
+
 def summarize(result) -> dict:
     """The ``summary.json`` contract of ``swarmshape run``."""
     s = result.scenario
     solve_ms = result.assignment_solve_s * 1e3
+    phases = phase_metrics(result)
+    safety = result.safety
     return {
         "scenario": s.name,
         "completed": bool(result.completed),
+        "stop_reason": result.stop_reason,
         "seed": s.seed,
         "n_drones": s.swarm.n_drones,
         "duration_s": s.duration_s,
@@ -86,19 +110,23 @@ def summarize(result) -> dict:
         "transform": s.assignment.transform,
         "assignment_policy": s.assignment.policy,
         "leader_arrival_s": round(result.leader_plan.arrival_s, 6),
-        "phases": phase_metrics(result),
+        "phases": phases,
         "tracked_follower": tracked_follower(result),
-        "min_separation_m": float(result.min_separation_m),
-        "min_separation_at_s": round(float(result.min_separation_at_s), 6),
+        "formation_error_after_assembly": steady_error(result, phases),
+        "min_separation_m": float(safety["min_separation_m"]),
+        "min_separation_at_s": round(float(safety["min_separation_at_s"]), 6),
         "safety_distance_m": s.safety_distance_m,
         "close_pairs": int(result.close_pairs.shape[0]),
+        "safety": safety,
+        "faults": fault_recovery(result, phases),
+        "transitions": result.transitions,
         "reassignments": int(result.slot_changes.shape[0]),
         "assignment_solves": int(solve_ms.size),
         "assignment_solve_ms": {"mean": float(solve_ms.mean()) if solve_ms.size else 0.0,
                                 "max": float(solve_ms.max()) if solve_ms.size else 0.0},
         "total_path_length_m": float(result.path_length_m[1:].sum()),
         "max_path_length_m": float(result.path_length_m[1:].max()),
-        "max_thrust_n": float(np.linalg.norm(result.thrust, axis=2).max()),
-        "max_speed_mps": float(np.linalg.norm(result.velocity, axis=2).max()),
+        "max_thrust_n": float(np.linalg.norm(result.thrust, axis=2).max()) if result.time.size else 0.0,
+        "max_speed_mps": float(safety["max_speed"]["value_mps"]),
         "wall_time_s": round(float(result.wall_time_s), 3),
     }

@@ -64,6 +64,9 @@ class LeaderConfig(_Model):
     target_speed_mps: NonNegative
     max_accel_mps2: Positive = 10.0
     arrival_s: Positive | None = None
+    #: "along_path": both velocities point from start to target; "level": the target velocity is
+    #: horizontal (same heading), so the leader does not keep descending after arrival.
+    target_direction: Literal["along_path", "level"] = "along_path"
 
     @model_validator(mode="after")
     def _distinct(self):
@@ -100,6 +103,7 @@ class AssignmentConfig(_Model):
     policy: Literal["every_step", "on_change"] = "every_step"
     hysteresis_m: NonNegative = 0.0
     lookahead_s: Positive = 1.0
+    transition: Literal["direct", "safe"] = "direct"
 
 
 class ControlConfig(_Model):
@@ -112,6 +116,39 @@ class ControlConfig(_Model):
 class EventConfig(_Model):
     at_s: NonNegative
     formation: str
+
+
+class SafetyConfig(_Model):
+    """Limits checked by the safety monitor (unset: not checked) and the reactive separation layer."""
+
+    max_speed_mps: Positive | None = None
+    max_accel_mps2: Positive | None = None
+    min_altitude_m: Finite | None = None
+    max_altitude_m: Finite | None = None
+    reactive: bool = False
+
+
+class LossEvent(_Model):
+    at_s: NonNegative
+    lose: Annotated[list[Annotated[int, Field(ge=0, strict=True)]], Field(min_length=1)]
+
+
+class FaultsConfig(_Model):
+    losses: list[LossEvent] = []
+    loss_rate_per_s: NonNegative = 0.0
+    failover_delay_s: NonNegative = 0.5
+
+
+class LinkConfig(_Model):
+    delay_s: NonNegative = 0.0
+    loss_probability: Annotated[float, Field(ge=0, lt=1, allow_inf_nan=False)] = 0.0
+    position_noise_m: NonNegative = 0.0
+
+
+class WindConfig(_Model):
+    constant_mps2: Vector = [0.0, 0.0, 0.0]
+    gust_mps2: NonNegative = 0.0
+    gust_time_s: Positive = 2.0
 
 
 class Scenario(_Model):
@@ -134,6 +171,10 @@ class Scenario(_Model):
     control: ControlConfig = ControlConfig()
     formations: dict[str, FormationConfig]
     events: list[EventConfig] = []
+    safety: SafetyConfig = SafetyConfig()
+    faults: FaultsConfig = FaultsConfig()
+    link: LinkConfig = LinkConfig()
+    wind: WindConfig = WindConfig()
 
     @field_validator("control_period_s", "record_period_s")
     @classmethod
@@ -151,6 +192,10 @@ class Scenario(_Model):
         for k, event in enumerate(self.events):
             if event.formation not in names:
                 raise ValueError(f"events.{k}.formation: {event.formation!r} is not among formations")
+        for k, loss in enumerate(self.faults.losses):
+            bad = [i for i in loss.lose if i >= self.swarm.n_drones]
+            if bad:
+                raise ValueError(f"faults.losses.{k}.lose: drone ids {bad} not below n_drones ({self.swarm.n_drones})")
         if self.tracked_follower >= self.swarm.n_drones:
             raise ValueError(f"tracked_follower: {self.tracked_follower} is not a follower id (1..{self.swarm.n_drones - 1})")
         if self.duration_s / self.dt_s > 5e7:

@@ -1,10 +1,16 @@
 """``simulate(scenario) -> SimResult``: the only loop over time.
 
 Per integration step ``dt_s``: the leader's state comes from its plan; every control period
-``control_period_s`` (a multiple of ``dt_s``) the slot targets ``p_L + v_L·Δt + R·d_j`` are
-computed, followers are (re)assigned with Kuhn–Munkres, and the control law gives accelerations
-that are held until the next control step (zero-order hold); the point masses are integrated
-exactly for that constant acceleration. Drone 0 is the leader; drones 1..N-1 are followers.
+``control_period_s`` (a multiple of ``dt_s``) faults are applied, the followers' estimate of the
+leader is updated over the link, the slot targets ``p_L + v_L·Δt + R·d_j`` are computed,
+followers are (re)assigned with Kuhn–Munkres, and the control law gives accelerations that are
+held until the next control step (zero-order hold); the point masses are integrated exactly for
+that constant acceleration plus any wind. Drone 0 starts as the leader.
+
+Failover rule: when the leader is lost, the followers fly on the last leader state they heard for
+``faults.failover_delay_s``; then the alive follower closest to the lost leader's last position is
+promoted. It takes over the leader's guidance by tracking the leader's planned trajectory with the
+follower control law, and the formation is re-generated for one drone fewer around it.
 """
 
 from __future__ import annotations
@@ -14,24 +20,20 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.spatial import cKDTree
-from scipy.spatial.distance import pdist
 
-from .actuators import thrust_vector
-from .assignment import Assignment, assign, cost_matrix
+from .actuators import GRAVITY_MPS2, thrust_vector
+from .assignment import assign
+from .assigner import Assigner
 from .control import BrakingGains, VehicleParams, braking_law, paper_law
 from .dynamics import SwarmState, step
-from .formations import Formation, heading_yaw, slot_positions
+from .faults import LeaderLink, Wind, promote_follower, random_losses
+from .formations import heading_yaw, slot_positions, yaw_rotation
 from .leader import LeaderPlan, plan_leader
+from .safety import SafetyLimits, SafetyMonitor
 from .scenario import Scenario, make_formation
+from .transitions import plan_safe_transition, reactive_separation
 
-__all__ = ["SimResult", "SimulationError", "simulate"]
-
-_PDIST_MAX_DRONES = 400  # above this, a k-d tree finds close pairs faster than all distances
-
-
-class SimulationError(RuntimeError):
-    """The simulation cannot go on (for example its state turned non-finite)."""
+__all__ = ["SimResult", "SimulationError", "simulate", "plan_for"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -41,17 +43,20 @@ class SimResult:
     Attributes
     ----------
     time : (T,) — s
-    position, velocity, accel : (T, N, 3) — m, m/s, m/s^2, world frame; drone 0 is the leader
+    position, velocity, accel : (T, N, 3) — m, m/s, m/s^2, world frame (accel: the command)
     thrust : (T, N, 3) — N, world frame (includes m·g along z with gravity compensation)
-    slot_of : (T, N) int — follower's slot in the active formation; -1 for the leader and spares
-    slot_position : (T, N, 3) — m, world: the assigned slot *now* (NaN for the leader and spares)
+    slot_of : (T, N) int — follower's slot in the active formation; -1 for leader, lost, spare
+    slot_position : (T, N, 3) — m, world: the assigned slot *now* (NaN without a slot)
+    leader_id : (T,) int — the drone leading (-1 while leaderless);  alive : (T, N) bool
     formation_index : (T,) int — index into ``formation_names`` of the active formation
-    phases : list of (formation name, start_s)
+    phases : list of (formation name, start_s) — a new phase at each formation change or fault
+    faults, transitions : lists of dicts (see ``summary()``)
     slot_changes : (K, 4) float — rows ``(t_s, drone, old_slot, new_slot)`` after the first assignment
     assignment_solve_s : (S,) — wall seconds of each assignment solve
-    min_separation_m, min_separation_at_s : closest approach of any two drones (every dt step)
+    safety : dict — the safety monitor's report (checked every dt step)
     close_pairs : (P, 2) int — distinct pairs that came closer than ``safety_distance_m``
     path_length_m : (N,) — m, distance flown by each drone
+    completed : bool — False for a run stopped early (``stop_reason`` says why)
     """
 
     scenario: Scenario
@@ -63,18 +68,30 @@ class SimResult:
     thrust: np.ndarray
     slot_of: np.ndarray
     slot_position: np.ndarray
+    leader_id: np.ndarray
+    alive: np.ndarray
     formation_index: np.ndarray
     formation_names: list
     phases: list
+    faults: list
+    transitions: list
     slot_changes: np.ndarray
     assignment_solve_s: np.ndarray
-    min_separation_m: float
-    min_separation_at_s: float
+    safety: dict
     close_pairs: np.ndarray
     path_length_m: np.ndarray
     wall_time_s: float = 0.0
     completed: bool = True
+    stop_reason: str | None = None
     extra: dict = field(default_factory=dict)
+
+    @property
+    def min_separation_m(self) -> float:
+        return self.safety["min_separation_m"]
+
+    @property
+    def min_separation_at_s(self) -> float:
+        return self.safety["min_separation_at_s"]
 
     def summary(self) -> dict:
         """The summary contract (what ``summary.json`` holds); see :func:`swarmshape.metrics.summarize`."""
@@ -83,88 +100,52 @@ class SimResult:
         return summarize(self)
 
 
-class _Separation:
-    """Running closest approach and the set of pairs closer than the safety distance."""
+class SimulationError(RuntimeError):
+    """The simulation could not go on; ``partial`` holds everything recorded up to then."""
 
-    def __init__(self, n: int, safety_m: float):
-        self.n, self.safety_m = n, safety_m
-        self.minimum, self.at_s = math.inf, math.nan
-        self.pairs: set[tuple[int, int]] = set()
-        if n <= _PDIST_MAX_DRONES:
-            self._rows, self._cols = np.triu_indices(n, k=1)
-
-    def update(self, position: np.ndarray, t: float):
-        if self.n <= _PDIST_MAX_DRONES:
-            distances = pdist(position)
-            k = int(np.argmin(distances))
-            closest = float(distances[k])
-            close = np.nonzero(distances < self.safety_m)[0]
-            if close.size:
-                self.pairs.update(zip(self._rows[close].tolist(), self._cols[close].tolist()))
-        else:
-            tree = cKDTree(position)
-            nearest, _ = tree.query(position, k=2)
-            closest = float(nearest[:, 1].min())
-            if closest < self.safety_m:
-                self.pairs.update(tree.query_pairs(self.safety_m))
-        if closest < self.minimum:
-            self.minimum, self.at_s = closest, t
-
-    def close_pairs(self) -> np.ndarray:
-        return np.array(sorted(self.pairs), dtype=np.int64).reshape(-1, 2)
+    def __init__(self, message: str, partial: SimResult | None = None, interrupted: bool = False):
+        super().__init__(message)
+        self.partial, self.interrupted = partial, interrupted
 
 
-class _Assigner:
-    """The assignment policy: when to solve, warm starts, hysteresis, and the slot-change log."""
+class _History:
+    """Preallocated histories, filled by frame index."""
 
-    def __init__(self, config, n_followers: int):
-        self.config = config
-        self.previous: Assignment | None = None  # for warm starts
-        self.slot_of = np.full(n_followers, -1, dtype=np.int64)
-        self.formation_name: str | None = None
-        self.changes: list[tuple[float, int, int, int]] = []
-        self.solve_seconds: list[float] = []
+    def __init__(self, n_records: int, n: int):
+        self.arrays = {k: np.empty((n_records, n, 3)) for k in ("position", "velocity", "accel", "thrust", "slot_position")}
+        self.slot_of = np.empty((n_records, n), dtype=np.int64)
+        self.alive = np.empty((n_records, n), dtype=bool)
+        self.time = np.empty(n_records)
+        self.leader_id = np.empty(n_records, dtype=np.int64)
+        self.formation = np.empty(n_records, dtype=np.int64)
+        self.count = 0
 
-    def update(self, t, formation_name, positions, targets):
-        changed_formation = formation_name != self.formation_name
-        if not changed_formation and self.config.policy == "on_change":
-            return self.slot_of
-        warm = None if changed_formation else self.previous
-        start = time.perf_counter()
-        result = assign(positions, targets, objective=self.config.objective,
-                        transform=self.config.transform, warm_start=warm)
-        self.solve_seconds.append(time.perf_counter() - start)
-        new = result.slot_of
-        if not changed_formation and self.config.hysteresis_m > 0:
-            costs = cost_matrix(positions, targets, result.objective)
-            held = self.slot_of >= 0
-            old_cost = costs[np.nonzero(held)[0], self.slot_of[held]].sum()
-            if result.cost > old_cost - self.config.hysteresis_m:
-                new = self.slot_of
-        if self.formation_name is not None:
-            moved = np.nonzero(new != self.slot_of)[0]
-            self.changes.extend((t, int(i) + 1, int(self.slot_of[i]), int(new[i])) for i in moved)
-        self.previous, self.slot_of, self.formation_name = result, new.copy(), formation_name
-        return self.slot_of
+    def record(self, t, position, velocity, accel, thrust, slot_of, slot_position, alive, leader, formation):
+        r = self.count
+        self.time[r], self.leader_id[r], self.formation[r] = t, leader, formation
+        for key, value in (("position", position), ("velocity", velocity), ("accel", accel),
+                           ("thrust", thrust), ("slot_position", slot_position)):
+            self.arrays[key][r] = value
+        self.slot_of[r], self.alive[r] = slot_of, alive
+        self.count += 1
+
+    def trimmed(self):
+        c = self.count
+        return ({k: v[:c] for k, v in self.arrays.items()}, self.slot_of[:c], self.alive[:c], self.time[:c],
+                self.leader_id[:c], self.formation[:c])
 
 
-def _active_formation(events, t, initial):
-    name = initial
-    for event in events:
-        if event.at_s <= t + 1e-9:
-            name = event.formation
-    return name
-
-
-def _initial_followers(scenario, formation: Formation, plan: LeaderPlan, rng):
-    p_leader, v_leader, _ = plan.state(0.0)
-    n = scenario.n_followers
-    if scenario.swarm.initial == "cloud":
-        position = p_leader + scenario.swarm.initial_spread_m * rng.standard_normal((n, 3))
-    else:
-        slots = slot_positions(formation, p_leader, v_leader, 0.0, _yaw(scenario, scenario.formation, v_leader, 0.0))
-        position = slots[:n] + scenario.swarm.initial_spread_m * rng.standard_normal((n, 3))
-    return position, np.tile(v_leader, (n, 1))
+def plan_for(scenario: Scenario) -> LeaderPlan:
+    """The leader's plan: the start velocity points along start -> target; the target velocity too,
+    or horizontally with the same heading (``target_direction = "level"``)."""
+    leader = scenario.leader
+    start, target = np.array(leader.start_m, float), np.array(leader.target_m, float)
+    direction = (target - start) / np.linalg.norm(target - start)
+    arrival_direction = direction
+    if leader.target_direction == "level" and np.hypot(direction[0], direction[1]) > 1e-9:
+        arrival_direction = np.array([direction[0], direction[1], 0.0]) / np.hypot(direction[0], direction[1])
+    return plan_leader(start, leader.start_speed_mps * direction, target, leader.target_speed_mps * arrival_direction,
+                       max_accel_mps2=leader.max_accel_mps2, arrival_s=leader.arrival_s)
 
 
 def _yaw(scenario, formation_name, v_leader, previous_yaw):
@@ -174,13 +155,174 @@ def _yaw(scenario, formation_name, v_leader, previous_yaw):
     return heading_yaw(v_leader, previous_yaw)
 
 
-def plan_for(scenario: Scenario) -> LeaderPlan:
-    """The leader's plan: start and target velocities point along start -> target."""
-    leader = scenario.leader
-    start, target = np.array(leader.start_m, float), np.array(leader.target_m, float)
-    direction = (target - start) / np.linalg.norm(target - start)
-    return plan_leader(start, leader.start_speed_mps * direction, target, leader.target_speed_mps * direction,
-                       max_accel_mps2=leader.max_accel_mps2, arrival_s=leader.arrival_s)
+def _initial_state(scenario, plan, rng):
+    n = scenario.swarm.n_drones
+    p_leader, v_leader, _ = plan.state(0.0)
+    position, velocity = np.empty((n, 3)), np.empty((n, 3))
+    position[0], velocity[0] = p_leader, v_leader
+    if scenario.swarm.initial == "cloud":
+        position[1:] = p_leader + scenario.swarm.initial_spread_m * rng.standard_normal((n - 1, 3))
+    else:
+        formation = make_formation(scenario.formations[scenario.formation], n - 1, scenario.formation)
+        yaw = _yaw(scenario, scenario.formation, v_leader, 0.0)
+        slots = slot_positions(formation, p_leader, v_leader, 0.0, yaw)
+        position[1:] = slots[: n - 1] + scenario.swarm.initial_spread_m * rng.standard_normal((n - 1, 3))
+    velocity[1:] = v_leader
+    return position, velocity
+
+
+class _Run:
+    """The mutable state of one simulation; ``control`` and ``advance`` are its two steps."""
+
+    def __init__(self, scenario: Scenario):
+        self.s = s = scenario
+        self.plan = plan_for(s)
+        self.n = n = s.swarm.n_drones
+        self.rng = np.random.default_rng(s.seed)
+        fault_streams = np.random.SeedSequence([s.seed, 1]).spawn(3)
+        self.link_rng, self.wind_rng, self.loss_rng = (np.random.default_rng(q) for q in fault_streams)
+        self.vehicle = VehicleParams(s.vehicle.mass_kg, s.vehicle.max_accel_mps2, s.vehicle.max_speed_mps)
+        self.gains = BrakingGains(s.control.position_gain_per_s, s.control.velocity_gain_per_s, s.control.braking_fraction)
+        self.names = list(s.formations)
+        self._formations = {}
+        position, velocity = _initial_state(s, self.plan, self.rng)
+        self.state = SwarmState(0.0, position, velocity)
+        p0, v0, a0 = self.plan.state(0.0)
+        self.link = LeaderLink(s.link.delay_s, s.link.loss_probability, self.link_rng, p0, v0, a0)
+        self.wind = Wind(s.wind.constant_mps2, s.wind.gust_mps2, s.wind.gust_time_s, n, self.wind_rng)
+        self.alive = np.ones(n, dtype=bool)
+        self.leader, self.leader_kinematic, self.lost_leader_at = 0, True, None
+        self.assigner = Assigner(s.assignment, n)
+        self.monitor = SafetyMonitor(n, SafetyLimits(s.safety_distance_m, s.safety.max_speed_mps, s.safety.max_accel_mps2,
+                                                      s.safety.min_altitude_m, s.safety.max_altitude_m))
+        self.accel = np.zeros((n, 3))
+        self.slot_now = np.full((n, 3), np.nan)
+        self.phases, self.faults, self.transitions = [], [], []
+        self.phase_key, self.yaw, self.transition = None, 0.0, None
+        self.pending_losses = sorted(s.faults.losses, key=lambda e: e.at_s)
+        self.events = sorted(s.events, key=lambda e: e.at_s)
+
+    def formation(self, name, count):
+        if (name, count) not in self._formations:
+            self._formations[(name, count)] = make_formation(self.s.formations[name], count, name)
+        return self._formations[(name, count)]
+
+    def followers(self) -> np.ndarray:
+        mask = self.alive.copy()
+        if self.leader >= 0:
+            mask[self.leader] = False
+        return np.nonzero(mask)[0]
+
+    def leader_truth(self, t):
+        """True leader position, velocity, acceleration; the plan while drone 0 leads."""
+        if self.leader < 0:
+            return None
+        if self.leader_kinematic:
+            return self.plan.state(t)
+        i = self.leader
+        return self.state.position[i], self.state.velocity[i], self.accel[i]
+
+    def apply_faults(self, t):
+        lost = []
+        while self.pending_losses and self.pending_losses[0].at_s <= t + 1e-9:
+            lost += [i for i in self.pending_losses.pop(0).lose if self.alive[i]]
+        lost += random_losses(self.s.faults.loss_rate_per_s, self.s.control_period_s,
+                              np.nonzero(self.alive)[0], self.loss_rng).tolist()
+        lost = sorted(set(lost))
+        if lost:
+            self.alive[lost] = False
+            leader_lost = self.leader in lost
+            self.faults.append({"at_s": t, "lost": lost, "leader_lost": bool(leader_lost), "new_leader": None})
+            if leader_lost:
+                self.lost_leader_at = (t, self.state.position[self.leader].copy())
+                self.leader, self.leader_kinematic = -1, False
+        if self.leader < 0 and self.lost_leader_at is not None:
+            since, last_position = self.lost_leader_at
+            followers = self.followers()
+            if t >= since + self.s.faults.failover_delay_s - 1e-9 and followers.size:
+                self.leader = promote_follower(self.state.position, followers, last_position)
+                self.lost_leader_at = None
+                self.faults.append({"at_s": t, "lost": [], "leader_lost": False, "new_leader": self.leader,
+                                    "time_without_leader_s": t - since})
+
+    def control(self, t):
+        s = self.s
+        self.apply_faults(t)
+        truth = self.leader_truth(t)
+        if truth is not None:
+            self.link.send(t, *truth)
+        p_leader, v_leader, a_leader, _ = self.link.estimate(t)
+        followers = self.followers()
+        name = s.formation
+        for event in self.events:
+            if event.at_s <= t + 1e-9:
+                name = event.formation
+        key = (name, tuple(followers.tolist()))
+        if key != self.phase_key:
+            self.phases.append((name, t))
+        formation_changed = self.phase_key is None or key[0] != self.phase_key[0]
+        self.phase_key = key
+        formation = self.formation(name, followers.size)
+        self.yaw = _yaw(s, name, v_leader, self.yaw)
+        measured = self.state.position[followers]
+        if s.link.position_noise_m > 0:
+            measured = measured + s.link.position_noise_m * self.link_rng.standard_normal(measured.shape)
+        velocity = self.state.velocity[followers]
+        rotation = yaw_rotation(self.yaw)
+        if s.assignment.transition == "safe" and formation_changed:
+            offsets = (measured - p_leader) @ rotation
+            self.transition = plan_safe_transition(t, offsets, formation.offsets, s.safety_distance_m,
+                                                   s.vehicle.max_accel_mps2)
+            self.transitions.append(self.transition.report())
+            self.assigner.adopt(t, key, followers, self.transition.slot_of)
+        self.accel[:] = 0.0
+        self.slot_now[:] = np.nan
+        if self.transition is not None and not self.transition.done(t):
+            reference, d_reference, dd_reference = self.transition.reference(t)
+            goal = p_leader + reference @ rotation.T
+            self.slot_now[followers] = p_leader + self.transition.goal_offsets @ rotation.T
+            self.accel[followers] = braking_law(measured, velocity, goal, v_leader + d_reference @ rotation.T,
+                                                a_leader + dd_reference @ rotation.T, self.vehicle, self.gains)
+        else:
+            self.transition = None
+            self.follower_control(t, key, followers, formation, measured, velocity, p_leader, v_leader, a_leader)
+        if self.leader >= 0 and not self.leader_kinematic:  # a promoted leader flies the plan
+            reference = self.plan.state(t)
+            i = [self.leader]
+            self.accel[i] = braking_law(self.state.position[i], self.state.velocity[i], reference[0][None],
+                                        reference[1], reference[2], self.vehicle, self.gains)
+        if s.safety.reactive or (self.transition is not None and not self.transition.precondition_holds):
+            flying = np.nonzero(self.alive)[0]
+            controlled = flying[flying != self.leader] if self.leader_kinematic else flying
+            if controlled.size > 1:
+                self.accel[controlled] = reactive_separation(self.state.position[controlled], self.state.velocity[controlled],
+                                                             self.accel[controlled], s.safety_distance_m, s.vehicle.max_accel_mps2)
+
+    def follower_control(self, t, key, followers, formation, measured, velocity, p_leader, v_leader, a_leader):
+        s = self.s
+        lookahead = s.assignment.lookahead_s
+        targets = slot_positions(formation, p_leader, v_leader, lookahead, self.yaw)
+        slot_of = self.assigner.update(t, key, followers, measured, targets)
+        has_slot = slot_of >= 0
+        slots_here = slot_positions(formation, p_leader, v_leader, 0.0, self.yaw)
+        slot_now = np.where(has_slot[:, None], slots_here[np.maximum(slot_of, 0)], np.nan)
+        self.slot_now[followers] = slot_now
+        if s.control.law == "paper":
+            goal = np.where(has_slot[:, None], targets[np.maximum(slot_of, 0)], measured + v_leader * lookahead)
+            self.accel[followers] = paper_law(measured, velocity, goal, lookahead, self.vehicle)
+        else:
+            goal = np.where(has_slot[:, None], slot_now, measured)
+            self.accel[followers] = braking_law(measured, velocity, goal, v_leader, a_leader, self.vehicle, self.gains)
+
+    def net_accel(self, dt):
+        """Commanded acceleration plus wind for flying drones; free fall for lost ones."""
+        accel = self.accel
+        if self.wind.active:
+            accel = accel + self.wind.step(dt)
+        if not self.alive.all():
+            accel = accel.copy()
+            accel[~self.alive] = [0.0, 0.0, -GRAVITY_MPS2]
+        return accel
 
 
 def simulate(scenario: Scenario, *, progress=None) -> SimResult:
@@ -191,95 +333,78 @@ def simulate(scenario: Scenario, *, progress=None) -> SimResult:
     scenario : Scenario
     progress : callable(done_s, total_s), optional
         Called about 200 times during the run (for a progress bar).
+
+    Raises
+    ------
+    SimulationError
+        The state turned non-finite, or the run was interrupted (Ctrl-C); ``error.partial`` is a
+        ``SimResult`` with ``completed=False`` holding everything up to that moment.
     """
     wall_start = time.perf_counter()
     assign(np.zeros((2, 3)), np.eye(3)[:2])  # load the compiled solver so solve times exclude it
-    rng = np.random.default_rng(scenario.seed)
-    plan = plan_for(scenario)
-    n, n_followers = scenario.swarm.n_drones, scenario.n_followers
-    formations = {name: make_formation(cfg, n_followers, name) for name, cfg in scenario.formations.items()}
-    names = list(formations)
-    events = sorted(scenario.events, key=lambda e: e.at_s)
-    vehicle = VehicleParams(scenario.vehicle.mass_kg, scenario.vehicle.max_accel_mps2, scenario.vehicle.max_speed_mps)
-    gains = BrakingGains(scenario.control.position_gain_per_s, scenario.control.velocity_gain_per_s,
-                         scenario.control.braking_fraction)
-    lookahead = scenario.assignment.lookahead_s
-
-    dt = scenario.dt_s
-    n_steps = int(round(scenario.duration_s / dt))
-    control_every = max(1, int(round(scenario.control_period_s / dt)))
-    record_every = max(1, int(round(scenario.record_period_s / dt)))
-    n_records = n_steps // record_every + 1
-    hist = {key: np.empty((n_records, n, 3)) for key in ("position", "velocity", "accel", "thrust", "slot_position")}
-    hist_slot = np.empty((n_records, n), dtype=np.int64)
-    hist_time = np.empty(n_records)
-    hist_formation = np.empty(n_records, dtype=np.int64)
-
-    position, velocity = _initial_followers(scenario, formations[scenario.formation], plan, rng)
-    state = SwarmState(0.0, position, velocity)
-    assigner = _Assigner(scenario.assignment, n_followers)
-    separation = _Separation(n, scenario.safety_distance_m)
-    path_length = np.zeros(n)
-    phases, yaw, formation_name = [], 0.0, None
-    accel_followers = np.zeros((n_followers, 3))
-    slot_now = np.full((n_followers, 3), np.nan)
-    all_position = np.empty((n, 3))
+    run = _Run(scenario)
+    s = scenario
+    dt = s.dt_s
+    n_steps = int(round(s.duration_s / dt))
+    control_every = max(1, int(round(s.control_period_s / dt)))
+    record_every = max(1, int(round(s.record_period_s / dt)))
+    history = _History(n_steps // record_every + 1, run.n)
+    path_length = np.zeros(run.n)
     previous_position = None
     report_every = max(1, n_steps // 200)
+    error = None
+    try:
+        for k in range(n_steps + 1):
+            t = k * dt
+            if run.leader_kinematic:
+                p_leader, v_leader, a_leader = run.plan.state(t)
+                run.state.position[0], run.state.velocity[0] = p_leader, v_leader
+            if k % control_every == 0:
+                run.control(t)
+                if run.leader_kinematic:
+                    run.accel[0] = a_leader
+            position, velocity = run.state.position, run.state.velocity
+            run.monitor.update(t, position, velocity, run.accel, None if run.alive.all() else run.alive)
+            if previous_position is not None:
+                path_length += np.linalg.norm(position - previous_position, axis=1)
+            previous_position = position.copy()
+            if k % record_every == 0:
+                _check_finite(position, velocity, t)
+                history.record(t, position, velocity, run.accel,
+                               thrust_vector(run.accel, run.vehicle.mass_kg, s.vehicle.gravity_compensation),
+                               run.assigner.slot_of, run.slot_now, run.alive, run.leader,
+                               run.names.index(run.phase_key[0]))
+            if progress is not None and k % report_every == 0:
+                progress(t, s.duration_s)
+            if k == n_steps:
+                break
+            run.state = step(run.state, run.net_accel(dt), dt, run.vehicle.max_speed_mps)
+    except KeyboardInterrupt:
+        error = SimulationError(f"interrupted at t = {t:.2f} s", interrupted=True)
+    except SimulationError as failure:
+        error = failure
+    result = _result(run, history, path_length, wall_start, error)
+    if error is not None:
+        error.partial = result
+        raise error
+    return result
 
-    for k in range(n_steps + 1):
-        t = k * dt
-        p_leader, v_leader, a_leader = plan.state(t)
-        if k % control_every == 0:
-            active = _active_formation(events, t, scenario.formation)
-            if active != formation_name:
-                phases.append((active, t))
-            formation_name = active
-            formation = formations[active]
-            yaw = _yaw(scenario, active, v_leader, yaw)
-            targets = slot_positions(formation, p_leader, v_leader, lookahead, yaw)
-            slot_of = assigner.update(t, active, state.position, targets)
-            has_slot = slot_of >= 0
-            slots_here = slot_positions(formation, p_leader, v_leader, 0.0, yaw)
-            slot_now = np.where(has_slot[:, None], slots_here[np.maximum(slot_of, 0)], np.nan)
-            if scenario.control.law == "paper":
-                goal = np.where(has_slot[:, None], targets[np.maximum(slot_of, 0)],
-                                state.position + v_leader * lookahead)
-                accel_followers = paper_law(state.position, state.velocity, goal, lookahead, vehicle)
-            else:
-                goal = np.where(has_slot[:, None], slot_now, state.position)
-                accel_followers = braking_law(state.position, state.velocity, goal, v_leader, a_leader, vehicle, gains)
-        all_position[0], all_position[1:] = p_leader, state.position
-        separation.update(all_position, t)
-        if previous_position is not None:
-            path_length += np.linalg.norm(all_position - previous_position, axis=1)
-        previous_position = all_position.copy()
-        if k % record_every == 0:
-            r = k // record_every
-            if not np.isfinite(state.position).all() or not np.isfinite(state.velocity).all():
-                bad = int(np.argmin(np.isfinite(state.position).all(axis=1) & np.isfinite(state.velocity).all(axis=1)))
-                raise SimulationError(f"state of drone {bad + 1} became non-finite at t = {t:.3f} s")
-            accel_all = np.vstack([a_leader[None], accel_followers])
-            hist_time[r] = t
-            hist["position"][r] = all_position
-            hist["velocity"][r, 0], hist["velocity"][r, 1:] = v_leader, state.velocity
-            hist["accel"][r] = accel_all
-            hist["thrust"][r] = thrust_vector(accel_all, vehicle.mass_kg, scenario.vehicle.gravity_compensation)
-            hist["slot_position"][r, 0], hist["slot_position"][r, 1:] = np.nan, slot_now
-            hist_slot[r, 0], hist_slot[r, 1:] = -1, assigner.slot_of
-            hist_formation[r] = names.index(formation_name)
-        if progress is not None and k % report_every == 0:
-            progress(t, scenario.duration_s)
-        if k == n_steps:
-            break
-        state = step(state, accel_followers, dt, vehicle.max_speed_mps)
 
+def _check_finite(position, velocity, t):
+    finite = np.isfinite(position).all(axis=1) & np.isfinite(velocity).all(axis=1)
+    if not finite.all():
+        raise SimulationError(f"state of drone {int(np.argmin(finite))} became non-finite at t = {t:.3f} s")
+
+
+def _result(run, history, path_length, wall_start, error):
+    arrays, slot_of, alive, times, leader_id, formation = history.trimmed()
     return SimResult(
-        scenario=scenario, leader_plan=plan, time=hist_time, position=hist["position"], velocity=hist["velocity"],
-        accel=hist["accel"], thrust=hist["thrust"], slot_of=hist_slot, slot_position=hist["slot_position"],
-        formation_index=hist_formation, formation_names=names, phases=phases,
-        slot_changes=np.array(assigner.changes, dtype=float).reshape(-1, 4),
-        assignment_solve_s=np.array(assigner.solve_seconds), min_separation_m=separation.minimum,
-        min_separation_at_s=separation.at_s, close_pairs=separation.close_pairs(), path_length_m=path_length,
-        wall_time_s=time.perf_counter() - wall_start,
+        scenario=run.s, leader_plan=run.plan, time=times, position=arrays["position"], velocity=arrays["velocity"],
+        accel=arrays["accel"], thrust=arrays["thrust"], slot_of=slot_of, slot_position=arrays["slot_position"],
+        leader_id=leader_id, alive=alive, formation_index=formation, formation_names=run.names, phases=run.phases,
+        faults=run.faults, transitions=run.transitions, slot_changes=run.assigner.changes_array(),
+        assignment_solve_s=np.array(run.assigner.solve_seconds), safety=run.monitor.report(),
+        close_pairs=run.monitor.close_pairs(), path_length_m=path_length,
+        wall_time_s=time.perf_counter() - wall_start, completed=error is None,
+        stop_reason=None if error is None else str(error),
     )

@@ -1,0 +1,67 @@
+"""The assignment policy of a simulation: when to solve, warm starts, hysteresis, the slot-change log."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from .assignment import Assignment, assign, cost_matrix
+
+__all__ = ["Assigner"]
+
+
+class Assigner:
+    """Keeps every drone's slot (``slot_of``, (N,) with -1 for no slot) across control steps.
+
+    ``key`` identifies the problem (formation name and the ids of the followers): while it stays
+    the same, solves are warm-started (policy ``every_step``) or skipped (``on_change``); when it
+    changes, the next solve is cold. Slot changes of followers present before and after are logged.
+    """
+
+    def __init__(self, config, n_drones: int):
+        self.config = config
+        self.previous: Assignment | None = None  # for warm starts
+        self.slot_of = np.full(n_drones, -1, dtype=np.int64)
+        self.key = None
+        self.changes: list[tuple[float, int, int, int]] = []
+        self.solve_seconds: list[float] = []
+
+    def update(self, t, key, followers: np.ndarray, positions, targets) -> np.ndarray:
+        """Slots (len(followers),) of ``followers`` at ``positions`` (K, 3) for ``targets`` (M, 3)."""
+        same_problem = key == self.key
+        if same_problem and self.config.policy == "on_change":
+            return self.slot_of[followers]
+        start = time.perf_counter()
+        result = assign(positions, targets, objective=self.config.objective, transform=self.config.transform,
+                        warm_start=self.previous if same_problem else None)
+        self.solve_seconds.append(time.perf_counter() - start)
+        new = result.slot_of
+        if same_problem and self.config.hysteresis_m > 0:
+            held = self.slot_of[followers]
+            has = held >= 0
+            old_cost = cost_matrix(positions, targets, result.objective)[np.nonzero(has)[0], held[has]].sum()
+            if result.cost > old_cost - self.config.hysteresis_m:
+                new = held
+        self.previous = result
+        self._set(t, key, followers, new)
+        return new
+
+    def adopt(self, t, key, followers, slot_of):
+        """Take a matching decided elsewhere (a planned safe transition); the next solve is cold."""
+        self.previous = None
+        self._set(t, key, followers, np.asarray(slot_of, dtype=np.int64))
+        self.key = ("adopted",) + tuple(key)
+
+    def _set(self, t, key, followers, new):
+        if self.key is not None:
+            old = self.slot_of[followers]
+            moved = np.nonzero((new != old) & (old >= 0))[0]
+            self.changes.extend((t, int(followers[i]), int(old[i]), int(new[i])) for i in moved)
+        self.slot_of = np.full(self.slot_of.size, -1, dtype=np.int64)
+        self.slot_of[followers] = new
+        self.key = key
+
+    def changes_array(self) -> np.ndarray:
+        return np.array(self.changes, dtype=float).reshape(-1, 4)
+

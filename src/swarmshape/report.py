@@ -1,0 +1,60 @@
+"""``swarmshape check OUT/``: the safety report of a finished run, read from its summary.json."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+__all__ = ["check_report", "format_safety"]
+
+
+def _fmt(value, unit, digits=2):
+    return "-" if value is None else f"{value:.{digits}f} {unit}"
+
+
+def format_safety(summary: dict) -> str:
+    """A drone-show designer's pre-flight report: limits, closest pairs (when, where), extremes."""
+    safety = summary["safety"]
+    limits = safety["limits"]
+    lines = [f"safety report: {summary['scenario']} (seed {summary['seed']}, {summary['n_drones']} drones, "
+             f"{'completed' if summary['completed'] else 'STOPPED EARLY: ' + str(summary.get('stop_reason'))})",
+             f"verdict: {'PASS' if safety['passed'] else 'FAIL'}", "", "limits:"]
+    shown = {
+        "separation": (f">= {limits['distance_m']:g} m", _fmt(safety["min_separation_m"], "m")
+                       + f" at t = {safety['min_separation_at_s']:.2f} s, drones {safety['closest_pair']}"),
+        "speed": (f"<= {limits['max_speed_mps']} m/s", _fmt(safety["max_speed"]["value_mps"], "m/s")
+                  + f" (drone {safety['max_speed']['drone']} at t = {safety['max_speed']['at_s']:.2f} s)"),
+        "acceleration": (f"<= {limits['max_accel_mps2']} m/s^2", _fmt(safety["max_accel"]["value_mps2"], "m/s^2")),
+        "altitude_floor": (f">= {limits['min_altitude_m']} m", _fmt(safety["min_altitude"]["value_m"], "m")
+                           + f" (drone {safety['min_altitude']['drone']})"),
+        "altitude_ceiling": (f"<= {limits['max_altitude_m']} m", _fmt(safety["max_altitude"]["value_m"], "m")
+                             + f" (drone {safety['max_altitude']['drone']})"),
+    }
+    for name, (limit, seen) in shown.items():
+        verdict = safety["checks"].get(name)
+        mark = "not checked" if verdict is None else ("pass" if verdict else "FAIL")
+        lines.append(f"  {name:<17} {mark:<12} limit {limit:<18} seen {seen}")
+    pairs = safety["closest_pairs"]
+    lines += ["", f"pairs closer than {limits['distance_m']:g} m: {safety['close_pairs']}"
+              + (f" (closest {len(pairs)} listed)" if pairs else "")]
+    for pair in pairs:
+        where = ", ".join(f"{x:.1f}" for x in pair["where_m"])
+        lines.append(f"  drones {pair['drones'][0]:>4} & {pair['drones'][1]:<4} {pair['min_distance_m']:7.2f} m "
+                     f"at t = {pair['min_at_s']:7.2f} s (first under at {pair['first_at_s']:.2f} s) near ({where}) m")
+    for fault in summary.get("faults", []):
+        what = f"lost {fault['lost']}" if fault["lost"] else f"drone {fault['new_leader']} promoted to leader"
+        lines.append(f"fault at {fault['at_s']:.2f} s: {what}; recovered after {_fmt(fault['recovery_s'], 's')}")
+    return "\n".join(lines)
+
+
+def check_report(out_dir: Path) -> int:
+    path = Path(out_dir) / "summary.json"
+    try:
+        summary = json.loads(path.read_text())
+        report = format_safety(summary)
+    except (OSError, ValueError, KeyError) as error:
+        print(f"swarmshape: check: {path}: not a readable run summary ({error})", file=sys.stderr)
+        return 2
+    print(report)
+    return 0 if summary["safety"]["passed"] else 1
