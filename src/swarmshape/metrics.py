@@ -71,10 +71,19 @@ def tracked_follower(result) -> dict:
 def fault_recovery(result, phases: list[dict]) -> list[dict]:
     """Each fault with its recovery time: the ``assembled_s`` of the phase it started."""
     by_start = {p["start_s"]: p for p in phases}
+
+    def assembled(at_s):
+        phase = by_start.get(round(float(at_s), 6))
+        return None if phase is None else phase["assembled_s"]
+
     out = []
-    for fault in result.faults:
-        phase = by_start.get(round(float(fault["at_s"]), 6))
-        out.append({**fault, "recovery_s": None if phase is None else phase["assembled_s"]})
+    for k, fault in enumerate(result.faults):
+        recovery = assembled(fault["at_s"])
+        if fault["leader_lost"]:  # recovered once the re-formed swarm around the new leader is assembled
+            promotion = next((f for f in result.faults[k + 1:] if f["new_leader"] is not None), None)
+            after = None if promotion is None else assembled(promotion["at_s"])
+            recovery = None if after is None else promotion["at_s"] - fault["at_s"] + after
+        out.append({**fault, "recovery_s": recovery})
     return out
 
 

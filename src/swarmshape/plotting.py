@@ -10,7 +10,8 @@ import numpy as np  # noqa: E402
 
 from .metrics import slot_error  # noqa: E402
 
-__all__ = ["plot_trajectories", "plot_tracking_error", "plot_snapshots", "plot_formations", "save_figures"]
+__all__ = ["plot_trajectories", "plot_tracking_error", "plot_snapshots", "plot_formation_error",
+           "plot_formations", "save_figures"]
 
 _AXES = {"xy": (0, 1), "xz": (0, 2)}
 
@@ -21,7 +22,9 @@ def plot_trajectories(result, plane: str = "xy", ax=None):
     a, b = _AXES[plane]
     paths = result.position
     ax.plot(paths[:, 1:, a], paths[:, 1:, b], lw=0.4, alpha=0.6)
-    ax.plot(paths[:, 0, a], paths[:, 0, b], "k-", lw=1.8, label="leader")
+    leading = result.leader_id >= 0
+    leader_path = paths[np.nonzero(leading)[0], result.leader_id[leading]]
+    ax.plot(leader_path[:, a], leader_path[:, b], "k.", ms=1.5, label="leader")
     ax.scatter(paths[0, 1:, a], paths[0, 1:, b], s=4, c="gray", label="followers at t = 0")
     ax.scatter(paths[-1, :, a], paths[-1, :, b], s=6, c="red", label=f"t = {result.time[-1]:.0f} s")
     ax.set_xlabel(f"{'xyz'[a]} (m)")
@@ -56,10 +59,13 @@ def plot_snapshots(result, times, plane: str = "xy"):
     a, b = _AXES[plane]
     for ax, t in zip(axes[0], times):
         k = int(np.argmin(np.abs(result.time - t)))
-        relative = result.position[k] - result.position[k, 0]
-        slots = result.slot_position[k] - result.position[k, 0]
-        ax.scatter(slots[1:, a], slots[1:, b], s=18, facecolors="none", edgecolors="gray", label="slots")
-        ax.scatter(relative[1:, a], relative[1:, b], s=5, c="tab:blue", label="followers")
+        leader = max(int(result.leader_id[k]), 0)
+        relative = result.position[k] - result.position[k, leader]
+        slots = result.slot_position[k] - result.position[k, leader]
+        flying = result.alive[k].copy()
+        flying[leader] = False
+        ax.scatter(slots[flying, a], slots[flying, b], s=18, facecolors="none", edgecolors="gray", label="slots")
+        ax.scatter(relative[flying, a], relative[flying, b], s=5, c="tab:blue", label="followers")
         ax.scatter([0], [0], s=30, c="k", marker="^", label="leader")
         ax.set_title(f"t = {result.time[k]:.1f} s ({result.formation_names[result.formation_index[k]]})")
         ax.set_xlabel(f"{'xyz'[a]} - leader (m)")
@@ -68,6 +74,29 @@ def plot_snapshots(result, times, plane: str = "xy"):
     axes[0][0].legend(fontsize=7)
     fig.tight_layout()
     return fig
+
+
+def plot_formation_error(result, ax=None):
+    """Followers' distance to their slots over time (max and median, log scale), faults marked."""
+    ax = ax or plt.figure(figsize=(7, 4)).gca()
+    distance = np.linalg.norm(slot_error(result), axis=2)
+    with np.errstate(all="ignore"):
+        worst = np.nanmax(np.where(np.isnan(distance), -np.inf, distance), axis=1)
+        median = np.nanmedian(distance, axis=1)
+    ax.semilogy(result.time, np.maximum(worst, 1e-3), label="max over followers")
+    ax.semilogy(result.time, np.maximum(median, 1e-3), label="median")
+    ax.axhline(result.scenario.tolerance_m, color="green", ls=":", label=f"tolerance {result.scenario.tolerance_m:g} m")
+    for fault in result.faults:
+        label = f"lost {len(fault['lost'])}" if fault["lost"] else f"drone {fault['new_leader']} leads"
+        ax.axvline(fault["at_s"], color="red", lw=0.8)
+        ax.annotate(label, (fault["at_s"], ax.get_ylim()[1]), fontsize=7, rotation=90, va="top", ha="right", color="red")
+    for name, start in result.phases[1:]:
+        ax.axvline(start, color="k", ls="--", lw=0.5)
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("distance to slot (m)")
+    ax.set_title(f"{result.scenario.name}: formation error")
+    ax.legend(fontsize=8)
+    return ax
 
 
 def plot_formations(formations, plane: str = "xy"):
@@ -94,6 +123,7 @@ def save_figures(result, out_dir) -> list:
         ax = plot_trajectories(result, plane)
         written.append(_save(ax.figure, out_dir / f"trajectories_{plane}.png"))
     written.append(_save(plot_tracking_error(result).figure, out_dir / "tracking_error.png"))
+    written.append(_save(plot_formation_error(result).figure, out_dir / "formation_error.png"))
     if len(result.phases) > 1:
         switch = result.phases[1][1]
         fig = plot_snapshots(result, [max(switch - 1.0, 0.0), switch, switch + 3.0, result.time[-1]])

@@ -257,7 +257,7 @@ class _Run:
         for event in self.events:
             if event.at_s <= t + 1e-9:
                 name = event.formation
-        key = (name, tuple(followers.tolist()))
+        key = (name, self.leader, tuple(followers.tolist()))
         if key != self.phase_key:
             self.phases.append((name, t))
         formation_changed = self.phase_key is None or key[0] != self.phase_key[0]
@@ -293,10 +293,11 @@ class _Run:
                                         reference[1], reference[2], self.vehicle, self.gains)
         if s.safety.reactive or (self.transition is not None and not self.transition.precondition_holds):
             flying = np.nonzero(self.alive)[0]
-            controlled = flying[flying != self.leader] if self.leader_kinematic else flying
-            if controlled.size > 1:
-                self.accel[controlled] = reactive_separation(self.state.position[controlled], self.state.velocity[controlled],
-                                                             self.accel[controlled], s.safety_distance_m, s.vehicle.max_accel_mps2)
+            movable = ~((flying == self.leader) & self.leader_kinematic)  # the plan's leader is an obstacle
+            if flying.size > 1:
+                self.accel[flying] = reactive_separation(self.state.position[flying], self.state.velocity[flying],
+                                                         self.accel[flying], s.safety_distance_m,
+                                                         s.vehicle.max_accel_mps2, movable)
 
     def follower_control(self, t, key, followers, formation, measured, velocity, p_leader, v_leader, a_leader):
         s = self.s

@@ -26,6 +26,8 @@ from .assignment import assign
 __all__ = ["SafeTransition", "plan_safe_transition", "reactive_separation", "ACCEL_SHARE"]
 
 ACCEL_SHARE = 0.5
+RESPONSE_S = 0.5  # the reactive layer removes an excess closing speed within this time at least
+MARGIN = 1.5  # the reactive layer aims to keep pairs this many safety distances apart
 
 
 @dataclass(frozen=True, eq=False)
@@ -40,6 +42,7 @@ class SafeTransition:
     precondition_holds: bool
     min_start_gap_m: float
     min_goal_gap_m: float
+    min_leader_clearance_m: float
 
     def reference(self, t: float):
         """Offsets (K, 3) m, their velocity (m/s) and acceleration (m/s^2) at ``t`` s."""
@@ -58,16 +61,31 @@ class SafeTransition:
     def report(self) -> dict:
         return {"at_s": self.start_s, "duration_s": self.duration_s,
                 "capt_precondition": bool(self.precondition_holds),
-                "min_start_gap_m": self.min_start_gap_m, "min_goal_gap_m": self.min_goal_gap_m}
+                "min_start_gap_m": self.min_start_gap_m, "min_goal_gap_m": self.min_goal_gap_m,
+                "min_leader_clearance_m": self.min_leader_clearance_m}
 
 
 def _min_gap(points) -> float:
     return float(pdist(points).min()) if points.shape[0] > 1 else math.inf
 
 
+def leader_clearance(start_offsets, goal_offsets) -> float:
+    """Closest any straight path ``s_i -> g_i`` (formation frame) comes to the leader at the origin, m."""
+    move = goal_offsets - start_offsets
+    length2 = np.maximum(np.einsum("ij,ij->i", move, move), 1e-300)
+    beta = np.clip(-np.einsum("ij,ij->i", start_offsets, move) / length2, 0.0, 1.0)
+    return float(np.linalg.norm(start_offsets + beta[:, None] * move, axis=1).min())
+
+
 def plan_safe_transition(t: float, start_offsets, slot_offsets, safety_distance_m: float,
                          max_accel_mps2: float) -> SafeTransition:
-    """Assign by squared distance and size the shared profile; check CAPT's precondition."""
+    """Assign by squared distance and size the shared profile; check CAPT's precondition.
+
+    The leader stays at the origin of the formation frame and is not part of the assignment, so
+    CAPT's pairwise argument does not cover it: its clearance from every straight path is checked
+    exactly instead, and the precondition holds only if that clearance is at least the safety
+    distance too. (A circle around the leader reconfiguring into lines behind it fails this: the
+    front followers' paths cross the leader.)"""
     start_offsets = np.asarray(start_offsets, float)
     result = assign(start_offsets, slot_offsets, objective="sum_squared")
     goals = slot_offsets[result.slot_of]
@@ -75,21 +93,35 @@ def plan_safe_transition(t: float, start_offsets, slot_offsets, safety_distance_
     duration = math.sqrt(6 * longest / (ACCEL_SHARE * max_accel_mps2)) if longest > 0 else 0.0
     need = 2 * math.sqrt(2) * safety_distance_m / 2
     start_gap, goal_gap = _min_gap(start_offsets), _min_gap(goals)
-    return SafeTransition(t, duration, start_offsets, goals, result.slot_of,
-                          start_gap >= need and goal_gap >= need, start_gap, goal_gap)
+    clearance = leader_clearance(start_offsets, goals)
+    holds = start_gap >= need and goal_gap >= need and clearance >= safety_distance_m
+    return SafeTransition(t, duration, start_offsets, goals, result.slot_of, holds, start_gap, goal_gap, clearance)
 
 
-def reactive_separation(position, velocity, accel, safety_distance_m: float, max_accel_mps2: float):
+def reactive_separation(position, velocity, accel, safety_distance_m: float, max_accel_mps2: float,
+                        movable=None):
     """Adjust accelerations (N, 3) so that no pair closes faster than it can still brake.
 
-    For each pair closer than twice the safety distance and approaching, the allowed closing
-    speed is ``sqrt(2 · a_max/2 · (d − d_safe))`` (0 inside the safety distance); any excess is
-    removed along the line between the two, half by each, within one second. Only pairs that need
-    it are touched, and only along their axis: the smallest change to the nominal command.
+    Each pair keeps a buffer ``d_keep = MARGIN · safety_distance_m`` (the command is held for a
+    control period, so a pair aimed exactly at the safety distance would cross it). For an
+    approaching pair at distance ``d`` the allowed closing speed is
+    ``sqrt(2 · (a_max/2) · (d − d_keep))`` (0 inside ``d_keep``); a pair over it brakes along the
+    line between the two with the larger of ``excess / RESPONSE_S`` and the deceleration that
+    stops it short of ``d_keep`` (capped at ``a_max``), half by each, or all by one when the other
+    is not ``movable`` (a leader on its plan). Pairs are looked at out to the distance from which
+    the fastest possible closing speed can still be braked. The push has priority: the nominal
+    command loses its component against the push and keeps only the acceleration budget that is
+    left. Only pairs that need it are touched, and only along their axis: the smallest change to
+    the nominal command.
     """
     from scipy.spatial import cKDTree
 
-    pairs = cKDTree(position).query_pairs(2 * safety_distance_m, output_type="ndarray")
+    n = position.shape[0]
+    movable = np.ones(n, dtype=bool) if movable is None else np.asarray(movable, bool)
+    spread = float(np.linalg.norm(velocity - velocity.mean(axis=0), axis=1).max())
+    keep = MARGIN * safety_distance_m
+    radius = 2 * keep + (2 * spread) ** 2 / max_accel_mps2
+    pairs = cKDTree(position).query_pairs(radius, output_type="ndarray")
     if pairs.size == 0:
         return accel
     i, j = pairs[:, 0], pairs[:, 1]
@@ -97,11 +129,26 @@ def reactive_separation(position, velocity, accel, safety_distance_m: float, max
     distance = np.maximum(np.linalg.norm(gap, axis=1), 1e-9)
     axis = gap / distance[:, None]
     closing = -np.einsum("ij,ij->i", velocity[j] - velocity[i], axis)
-    allowed = np.sqrt(np.maximum(0.0, 2 * (max_accel_mps2 / 2) * (distance - safety_distance_m)))
+    allowed = np.sqrt(np.maximum(0.0, 2 * (max_accel_mps2 / 2) * (distance - keep)))
     excess = np.maximum(0.0, closing - allowed)
-    push = (excess / 1.0 / 2)[:, None] * axis
-    adjusted = accel.copy()
-    np.add.at(adjusted, i, -push)
-    np.add.at(adjusted, j, push)
-    norm = np.linalg.norm(adjusted, axis=1, keepdims=True)
-    return adjusted * np.minimum(1.0, max_accel_mps2 / np.maximum(norm, 1e-12))
+    if not excess.any():
+        return accel
+    share_i = np.where(movable[j], 0.5, 1.0) * movable[i]
+    share_j = np.where(movable[i], 0.5, 1.0) * movable[j]
+    # Brake at least as hard as stopping short of the safety distance needs (a_max inside it).
+    needed = closing**2 / (2 * np.maximum(distance - keep, 1e-9))
+    magnitude = np.where(excess > 0, np.minimum(max_accel_mps2, np.maximum(excess / RESPONSE_S, needed)), 0.0)
+    push = magnitude[:, None] * axis
+    total = np.zeros_like(accel)
+    np.add.at(total, i, -share_i[:, None] * push)
+    np.add.at(total, j, share_j[:, None] * push)
+    push_norm = np.linalg.norm(total, axis=1, keepdims=True)
+    total *= np.minimum(1.0, max_accel_mps2 / np.maximum(push_norm, 1e-12))
+    # The nominal command may not fight the push: drop its component against it.
+    direction = total / np.maximum(push_norm, 1e-12)
+    against = np.minimum(0.0, np.einsum("ij,ij->i", accel, direction))[:, None]
+    nominal = accel - against * direction
+    budget = max_accel_mps2 - np.minimum(push_norm, max_accel_mps2)
+    nominal_norm = np.linalg.norm(nominal, axis=1, keepdims=True)
+    adjusted = total + nominal * np.minimum(1.0, budget / np.maximum(nominal_norm, 1e-12))
+    return np.where(movable[:, None], adjusted, accel)

@@ -1,0 +1,197 @@
+"""Safety monitor, safe transitions, drone and leader loss, degraded links, interrupted runs."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from swarmshape.cli import main
+from swarmshape.faults import LeaderLink
+from swarmshape.formations import circle_formation, lines_formation
+from swarmshape.io import write_summary
+from swarmshape.safety import SafetyLimits, SafetyMonitor
+from swarmshape.scenario import resolve_scenario
+from swarmshape.simulation import SimulationError, _check_finite, simulate
+from swarmshape.transitions import plan_safe_transition, reactive_separation
+
+SHORT = ["swarm.n_drones=25", "duration_s=30.0", "swarm.initial_spread_m=60.0"]
+
+
+def test_monitor_finds_hand_made_near_miss_with_time_pair_and_place():
+    monitor = SafetyMonitor(4, SafetyLimits(distance_m=5.5, max_speed_mps=15.0, min_altitude_m=0.0))
+    for k in range(101):
+        t = k * 0.1
+        position = np.array([[0, 0, 100.0], [100, 0, 10.0], [-50 + 10 * t, 2.0, 10.0], [50 - 10 * t, -1.0, 10.0]])
+        velocity = np.array([[0, 0, 0.0], [0, 0, 0.0], [10, 0, 0.0], [-10, 0, 0.0]])
+        monitor.update(t, position, velocity, np.zeros((4, 3)))
+    report = monitor.report()
+    assert report["min_separation_m"] == pytest.approx(3.0)  # drones 2 and 3 pass 3 m apart
+    assert report["min_separation_at_s"] == pytest.approx(5.0)
+    assert report["closest_pair"] == [2, 3]
+    assert report["close_pairs"] == 1
+    pair = report["closest_pairs"][0]
+    assert pair["drones"] == [2, 3] and pair["first_at_s"] == pytest.approx(4.8)
+    np.testing.assert_allclose(pair["where_m"], [0.0, 0.5, 10.0])
+    assert report["checks"] == {"separation": False, "speed": True, "altitude_floor": True}
+    assert not report["passed"]
+
+
+def test_monitor_kd_tree_path_agrees_with_pdist():
+    rng = np.random.default_rng(0)
+    position = rng.uniform(0, 100, (60, 3))
+    small, large = SafetyMonitor(60, SafetyLimits(4.0)), SafetyMonitor(60, SafetyLimits(4.0))
+    small.update(0.0, position, np.zeros((60, 3)), np.zeros((60, 3)))
+    active = np.ones(60, dtype=bool)
+    active[0] = False  # forces the k-d tree path
+    position_no0 = position.copy()
+    position_no0[0] = 1e6
+    small2 = SafetyMonitor(60, SafetyLimits(4.0))
+    small2.update(0.0, position_no0, np.zeros((60, 3)), np.zeros((60, 3)))
+    large.update(0.0, position, np.zeros((60, 3)), np.zeros((60, 3)), active)
+    assert large.min_separation_m == pytest.approx(small2.min_separation_m)
+    assert set(large.pairs) == set(small2.pairs)
+
+
+@pytest.mark.parametrize("seed", range(25))
+def test_capt_straight_lines_keep_the_proven_distance(seed):
+    rng = np.random.default_rng(seed)
+    n, safety = int(rng.integers(5, 60)), 5.0
+    need = 2 * math.sqrt(2) * safety / 2
+    starts = circle_formation(n, radius_m=rng.uniform(50, 150)).offsets
+    goals = lines_formation(n, spacing_m=need * rng.uniform(1.0, 2.0), line_spacing_m=need * rng.uniform(1.0, 2.0)).offsets
+    from scipy.spatial.distance import pdist
+    starts = starts * max(1.0, need / pdist(starts).min())  # CAPT-valid: starts and goals >= 2√2 R apart
+    plan = plan_safe_transition(0.0, starts, goals, safety, max_accel_mps2=50.0)
+    assert plan.min_start_gap_m >= need - 1e-9 and plan.min_goal_gap_m >= need - 1e-9
+    closest = min(pdist(plan.reference(t)[0]).min() for t in np.linspace(0, plan.duration_s, 400))
+    assert closest >= safety - 1e-9
+    # the shared profile respects the acceleration share of a_max
+    accel = max(np.linalg.norm(plan.reference(t)[2], axis=1).max() for t in np.linspace(0, plan.duration_s, 50))
+    assert accel <= 0.5 * 50.0 + 1e-9
+
+
+def test_reactive_layer_slows_an_approaching_pair():
+    position = np.array([[0, 0, 0.0], [8, 0, 0.0], [100, 0, 0.0]])
+    velocity = np.array([[5, 0, 0.0], [-5, 0, 0.0], [0, 0, 0.0]])
+    accel = np.zeros((3, 3))
+    adjusted = reactive_separation(position, velocity, accel, 5.0, 20.0)
+    assert adjusted[0, 0] < 0 < adjusted[1, 0]  # pushed apart along their axis
+    np.testing.assert_array_equal(adjusted[2], 0.0)  # bystander untouched
+    receding = reactive_separation(position, -velocity, accel, 5.0, 20.0)
+    np.testing.assert_array_equal(receding, 0.0)
+
+
+def test_drone_loss_recovers_and_counts_add_up():
+    scenario = resolve_scenario("exp1", SHORT + ["faults.losses=[{at_s=15.0, lose=[2, 5, 9]}, {at_s=20.0, lose=[1]}]"])
+    result = simulate(scenario)
+    summary = result.summary()
+    assert [f["lost"] for f in summary["faults"]] == [[2, 5, 9], [1]]
+    assert all(f["recovery_s"] is not None for f in summary["faults"])
+    last = result.slot_of[-1]
+    assert (last[[1, 2, 5, 9]] == -1).all() and not result.alive[-1, [1, 2, 5, 9]].any()
+    # every alive follower holds a distinct slot of the re-generated formation: none left without one
+    for frame in range(result.time.size):
+        flying = np.nonzero(result.alive[frame])[0]
+        followers = flying[flying != result.leader_id[frame]]
+        slots = result.slot_of[frame, followers]
+        assert (slots >= 0).all() and np.unique(slots).size == followers.size
+        assert slots.max() < followers.size
+    assert summary["phases"][-1]["final_max_error_m"] <= scenario.tolerance_m
+
+
+def test_leader_loss_promotes_closest_follower_and_recovers():
+    scenario = resolve_scenario("exp1", SHORT + ["faults.losses=[{at_s=15.0, lose=[0]}]", "faults.failover_delay_s=0.5"])
+    result = simulate(scenario)
+    faults = result.summary()["faults"]
+    assert faults[0]["leader_lost"] and faults[1]["new_leader"] is not None
+    assert faults[1]["time_without_leader_s"] == pytest.approx(0.5)
+    assert faults[0]["recovery_s"] is not None and faults[0]["recovery_s"] >= 0.5
+    frame, promoted = (int(np.searchsorted(result.time, t - 1e-9)) for t in (15.0, 15.5))
+    new = faults[1]["new_leader"]
+    # the documented rule: the follower closest (at promotion) to the lost leader's last position
+    gaps = np.linalg.norm(result.position[promoted, 1:] - result.position[frame, 0], axis=1)
+    assert new == 1 + int(np.argmin(gaps))
+    assert result.leader_id[-1] == new and (result.leader_id[frame + 1:frame + 5] == -1).any()
+    # the new leader flies the plan: it ends near the planned leader position
+    planned = result.leader_plan.state(result.time[-1])[0]
+    assert np.linalg.norm(result.position[-1, new] - planned) < 5.0
+
+
+def test_zero_delay_reproduces_undelayed_run_and_delay_costs_accuracy():
+    base = simulate(resolve_scenario("exp1", SHORT))
+    zero = simulate(resolve_scenario("exp1", SHORT + ["link.delay_s=0.0", "link.loss_probability=0.0"]))
+    np.testing.assert_array_equal(base.position, zero.position)
+    delayed = simulate(resolve_scenario("exp1", SHORT + ["link.delay_s=0.3", "link.loss_probability=0.2"]))
+    error = lambda r: r.summary()["formation_error_after_assembly"]["mean_m"]  # noqa: E731
+    assert error(delayed) > error(base)
+
+
+def test_link_extrapolates_last_heard_packet():
+    rng = np.random.default_rng(0)
+    link = LeaderLink(0.2, 0.0, rng, [0, 0, 0], [10, 0, 0], [0, 0, 0])
+    link.send(1.0, np.array([10.0, 0, 0]), np.array([10.0, 0, 0]), np.zeros(3))
+    position, *_ , age = link.estimate(1.1)  # not arrived yet: extrapolate the t = 0 state
+    np.testing.assert_allclose(position, [11.0, 0, 0]) and age == pytest.approx(1.1)
+    position, *_ , age = link.estimate(1.25)
+    np.testing.assert_allclose(position, [12.5, 0, 0])
+    assert age == pytest.approx(0.25)
+
+
+def test_wind_moves_followers_off_their_slots():
+    calm = simulate(resolve_scenario("exp1", SHORT))
+    windy = simulate(resolve_scenario("exp1", SHORT + ["wind.constant_mps2=[2.0, 0.0, 0.0]", "wind.gust_mps2=1.0"]))
+    error = lambda r: r.summary()["formation_error_after_assembly"]["mean_m"]  # noqa: E731
+    assert error(windy) > error(calm)
+
+
+def test_interrupted_run_leaves_parsable_summary(tmp_path):
+    scenario = resolve_scenario("exp1", SHORT)
+
+    def stop(done, total):
+        if done > 3.0:
+            raise KeyboardInterrupt
+
+    with pytest.raises(SimulationError) as info:
+        simulate(scenario, progress=stop)
+    partial = info.value.partial
+    assert info.value.interrupted and not partial.completed and 3.0 < partial.time[-1] < 5.0
+    write_summary(partial.summary(), tmp_path)
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["completed"] is False and "interrupted" in summary["stop_reason"]
+
+
+def test_non_finite_state_is_a_clear_error():
+    position = np.zeros((3, 3))
+    position[2, 1] = np.nan
+    with pytest.raises(SimulationError, match="drone 2 became non-finite at t = 1.500 s"):
+        _check_finite(position, np.zeros((3, 3)), 1.5)
+
+
+def test_safe_transition_capt_valid_case_and_check_command(tmp_path, capsys):
+    out = tmp_path / "run"
+    args = ["run", "exp2", "--quiet", "--no-figures", "--out", str(out), "--set", "swarm.n_drones=40",
+            "--set", "duration_s=30.0", "--set", "assignment.transition='safe'", "--set", "formation='lines'",
+            "--set", "formations.grid={shape='grid', columns=6, spacing_m=30.0}",
+            "--set", "events=[{at_s=5.0, formation='grid'}]"]
+    assert main(args) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    switch = [t for t in summary["transitions"] if t["at_s"] == 5.0][0]
+    assert switch["capt_precondition"] and switch["duration_s"] > 0
+    assert summary["safety"]["checks"]["separation"] and summary["close_pairs"] == 0
+    assert summary["phases"][-1]["assembled_s"] is not None
+    capsys.readouterr()
+    assert main(["check", str(out)]) == 0
+    report = capsys.readouterr().out
+    assert "verdict: PASS" in report and "separation" in report
+    assert main(["check", str(tmp_path / "nothing")]) == 2
+
+
+def test_safe_transition_through_the_leader_is_flagged_and_kept_apart_reactively(tmp_path):
+    scenario = resolve_scenario("exp2", ["swarm.n_drones=40", "duration_s=35.0", "assignment.transition='safe'"])
+    result = simulate(scenario)
+    summary = result.summary()
+    switch = [t for t in summary["transitions"] if t["at_s"] == 20.0][0]
+    # circle around the leader -> lines behind it: front followers' straight paths cross the leader
+    assert not switch["capt_precondition"] and switch["min_leader_clearance_m"] < scenario.safety_distance_m
+    assert summary["safety"]["checks"]["separation"]  # the reactive layer kept everyone apart
