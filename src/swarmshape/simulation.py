@@ -199,6 +199,7 @@ class _Run:
         self.slot_now = np.full((n, 3), np.nan)
         self.phases, self.faults, self.transitions = [], [], []
         self.phase_key, self.yaw, self.transition = None, 0.0, None
+        self.guarded = False  # reactive layer on until a transition that failed CAPT's precondition settles
         self.pending_losses = sorted(s.faults.losses, key=lambda e: e.at_s)
         self.events = sorted(s.events, key=lambda e: e.at_s)
 
@@ -275,6 +276,7 @@ class _Run:
                                                    s.vehicle.max_accel_mps2)
             self.transitions.append(self.transition.report())
             self.assigner.adopt(t, key, followers, self.transition.slot_of)
+            self.guarded = not self.transition.precondition_holds
         self.accel[:] = 0.0
         self.slot_now[:] = np.nan
         if self.transition is not None and not self.transition.done(t):
@@ -291,13 +293,16 @@ class _Run:
             i = [self.leader]
             self.accel[i] = braking_law(self.state.position[i], self.state.velocity[i], reference[0][None],
                                         reference[1], reference[2], self.vehicle, self.gains)
-        if s.safety.reactive or (self.transition is not None and not self.transition.precondition_holds):
+        if self.guarded and self.transition is None:
+            error = np.linalg.norm(self.slot_now[followers] - self.state.position[followers], axis=1)
+            self.guarded = not bool(np.nanmax(error, initial=0.0) <= s.tolerance_m)
+        if s.safety.reactive or self.guarded:
             flying = np.nonzero(self.alive)[0]
             movable = ~((flying == self.leader) & self.leader_kinematic)  # the plan's leader is an obstacle
             if flying.size > 1:
                 self.accel[flying] = reactive_separation(self.state.position[flying], self.state.velocity[flying],
                                                          self.accel[flying], s.safety_distance_m,
-                                                         s.vehicle.max_accel_mps2, movable)
+                                                         s.vehicle.max_accel_mps2, movable, s.control_period_s)
 
     def follower_control(self, t, key, followers, formation, measured, velocity, p_leader, v_leader, a_leader):
         s = self.s

@@ -99,19 +99,21 @@ def plan_safe_transition(t: float, start_offsets, slot_offsets, safety_distance_
 
 
 def reactive_separation(position, velocity, accel, safety_distance_m: float, max_accel_mps2: float,
-                        movable=None):
+                        movable=None, control_period_s: float = 0.0):
     """Adjust accelerations (N, 3) so that no pair closes faster than it can still brake.
 
     Each pair keeps a buffer ``d_keep = MARGIN · safety_distance_m`` (the command is held for a
     control period, so a pair aimed exactly at the safety distance would cross it). For an
-    approaching pair at distance ``d`` the allowed closing speed is
-    ``sqrt(2 · (a_max/2) · (d − d_keep))`` (0 inside ``d_keep``); a pair over it brakes along the
+    approaching pair at distance ``d`` the allowed closing speed ``v`` is the one that can still
+    be braked at ``a_max / 2`` after one more control period ``T`` at the current speed:
+    ``v T + v² / a_max = d − d_keep`` (0 inside ``d_keep``); a pair over it brakes along the
     line between the two with the larger of ``excess / RESPONSE_S`` and the deceleration that
     stops it short of ``d_keep`` (capped at ``a_max``), half by each, or all by one when the other
     is not ``movable`` (a leader on its plan). Pairs are looked at out to the distance from which
     the fastest possible closing speed can still be braked. The push has priority: the nominal
-    command loses its component against the push and keeps only the acceleration budget that is
-    left. Only pairs that need it are touched, and only along their axis: the smallest change to
+    command's component against the push is turned sideways (a roundabout, so that a drone whose
+    path runs through another goes around it) and the result keeps only the acceleration budget
+    that is left. Only pairs that need it are touched, and only along their axis: the smallest change to
     the nominal command.
     """
     from scipy.spatial import cKDTree
@@ -129,7 +131,9 @@ def reactive_separation(position, velocity, accel, safety_distance_m: float, max
     distance = np.maximum(np.linalg.norm(gap, axis=1), 1e-9)
     axis = gap / distance[:, None]
     closing = -np.einsum("ij,ij->i", velocity[j] - velocity[i], axis)
-    allowed = np.sqrt(np.maximum(0.0, 2 * (max_accel_mps2 / 2) * (distance - keep)))
+    room = np.maximum(0.0, distance - keep)
+    period = control_period_s
+    allowed = (max_accel_mps2 / 2) * (np.sqrt(period**2 + 4 * room / max_accel_mps2) - period)
     excess = np.maximum(0.0, closing - allowed)
     if not excess.any():
         return accel
@@ -144,10 +148,21 @@ def reactive_separation(position, velocity, accel, safety_distance_m: float, max
     np.add.at(total, j, share_j[:, None] * push)
     push_norm = np.linalg.norm(total, axis=1, keepdims=True)
     total *= np.minimum(1.0, max_accel_mps2 / np.maximum(push_norm, 1e-12))
-    # The nominal command may not fight the push: drop its component against it.
+    # The nominal command may not fight the push: its component against the push is turned
+    # sideways instead (both drones of a pair to opposite sides, a roundabout), so a drone whose
+    # straight path runs through another goes around it rather than waiting behind it forever.
     direction = total / np.maximum(push_norm, 1e-12)
     against = np.minimum(0.0, np.einsum("ij,ij->i", accel, direction))[:, None]
-    nominal = accel - against * direction
+    side = np.cross(axis, [0.0, 0.0, 1.0])
+    vertical = np.linalg.norm(side, axis=1) < 1e-6
+    side[vertical] = np.cross(axis[vertical], [1.0, 0.0, 0.0])
+    side /= np.linalg.norm(side, axis=1, keepdims=True)
+    active = (magnitude > 0).astype(float)[:, None]
+    sideways = np.zeros_like(accel)
+    np.add.at(sideways, i, -active * share_i[:, None] * side)
+    np.add.at(sideways, j, active * share_j[:, None] * side)
+    sideways /= np.maximum(np.linalg.norm(sideways, axis=1, keepdims=True), 1e-12)
+    nominal = accel - against * direction - against * sideways
     budget = max_accel_mps2 - np.minimum(push_norm, max_accel_mps2)
     nominal_norm = np.linalg.norm(nominal, axis=1, keepdims=True)
     adjusted = total + nominal * np.minimum(1.0, budget / np.maximum(nominal_norm, 1e-12))

@@ -1,0 +1,118 @@
+"""Collision-safe transitions: close pairs in the default mode vs the safe (CAPT) mode.
+
+Run:  python benchmarks/bench_safety.py [--cases 1000] [--seed 0]
+
+Each case: N followers (20..200) in a random start formation, switched at t = 1 s to a random
+target formation; both formations trail the leader (lines, grid) or surround it (circle, sphere)
+at random spacings scaled so that every two slots are at least 2√2·R apart (R = safety
+distance / 2 = 2.5 m). The leader flies straight and level at 50 m/s. Two runs per case, same
+seed: the default mode (total-distance assignment, braking law straight to the slot) and the safe
+mode (squared-distance assignment, every follower on a straight line in the leader's frame under
+one shared time profile; where CAPT's precondition fails — a path through the leader — the
+reactive separation layer is switched on). Counted: cases with a pair closer than the safety
+distance, distinct close pairs, and the cost of safety: makespan (time until every follower is
+within tolerance) and total path length, safe / default.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import time
+
+import numpy as np
+from scipy.spatial.distance import pdist
+
+from swarmshape.formations import circle_formation, grid_formation, lines_formation, sphere_formation
+from swarmshape.scenario import scenario_from_dict
+from swarmshape.simulation import simulate
+
+SAFETY_M = 5.0
+NEED_M = 2 * math.sqrt(2) * SAFETY_M / 2
+SHAPES = {
+    "lines": lambda n, rng: {"shape": "lines", "lines": int(rng.integers(1, 5)), "line_spacing_m": 1.0, "spacing_m": 1.0},
+    "grid": lambda n, rng: {"shape": "grid", "columns": int(rng.integers(3, 12)), "spacing_m": 1.0},
+    "circle": lambda n, rng: {"shape": "circle", "layers": int(rng.integers(1, 4)), "layer_spacing_m": 1.0,
+                              "radius_m": 1.0, "radius_step_m": 1.0},
+    "sphere": lambda n, rng: {"shape": "sphere", "radius_m": 1.0},
+}
+BUILD = {"lines": lambda n, c: lines_formation(n, lines=c["lines"], line_spacing_m=1.0, spacing_m=1.0),
+         "grid": lambda n, c: grid_formation(n, columns=c["columns"], spacing_m=1.0),
+         "circle": lambda n, c: circle_formation(n, layers=c["layers"], layer_spacing_m=1.0, radius_m=1.0, radius_step_m=1.0),
+         "sphere": lambda n, c: sphere_formation(n, radius_m=1.0)}
+LENGTH_KEYS = {"lines": ("line_spacing_m", "spacing_m"), "grid": ("spacing_m",),
+               "circle": ("layer_spacing_m", "radius_m", "radius_step_m"), "sphere": ("radius_m",)}
+
+
+def random_formation(n, rng):
+    """A template config whose slots (and the leader at 0) are all >= 2√2 R apart, randomly larger."""
+    shape = str(rng.choice(list(SHAPES)))
+    config = SHAPES[shape](n, rng)
+    unit = BUILD[shape](n, config).offsets
+    gap = min(pdist(np.vstack([unit, np.zeros((1, 3))])).min(), 1e9)
+    scale = NEED_M / gap * rng.uniform(1.0, 3.0)
+    for key in LENGTH_KEYS[shape]:
+        config[key] = config[key] * scale
+    return config
+
+
+def scenario(n, start, target, transition, seed):
+    return scenario_from_dict({
+        "name": "bench-safety", "seed": seed, "duration_s": 40.0, "dt_s": 0.02, "control_period_s": 0.1,
+        "record_period_s": 0.2, "tolerance_m": 1.0, "safety_distance_m": SAFETY_M, "formation": "start",
+        "swarm": {"n_drones": n + 1, "initial": "formation", "initial_spread_m": 0.0},
+        "vehicle": {"max_accel_mps2": 20.0, "max_speed_mps": 200.0},
+        "leader": {"start_m": [0.0, 0.0, 500.0], "start_speed_mps": 50.0, "target_m": [5000.0, 0.0, 500.0],
+                   "target_speed_mps": 50.0},
+        "assignment": {"objective": "sum_squared" if transition == "safe" else "sum", "policy": "on_change",
+                       "transition": transition},
+        "formations": {"start": start, "target": target},
+        "events": [{"at_s": 1.0, "formation": "target"}],
+    })
+
+
+def run_case(rng, seed):
+    n = int(rng.integers(20, 201))
+    start, target = random_formation(n, rng), random_formation(n, rng)
+    out = {}
+    for mode in ("direct", "safe"):
+        result = simulate(scenario(n, start, target, mode, seed))
+        summary = result.summary()
+        phase = summary["phases"][-1]
+        out[mode] = (summary["close_pairs"], summary["min_separation_m"], phase["assembled_s"],
+                     summary["total_path_length_m"], [t["capt_precondition"] for t in summary["transitions"]])
+    return n, out
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--cases", type=int, default=1000)
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args(argv)
+    rng = np.random.default_rng(args.seed)
+    rows, start = [], time.perf_counter()
+    for case in range(args.cases):
+        rows.append(run_case(rng, args.seed + case))
+        if (case + 1) % 50 == 0:
+            print(f"  {case + 1} cases, {time.perf_counter() - start:.0f} s", flush=True)
+    for mode in ("direct", "safe"):
+        pairs = np.array([r[1][mode][0] for r in rows])
+        closest = np.array([r[1][mode][1] for r in rows])
+        print(f"{mode:<7} cases with a pair < {SAFETY_M:g} m: {np.count_nonzero(pairs)}/{len(rows)}, "
+              f"close pairs in all {pairs.sum()}, closest approach {closest.min():.2f} m")
+    capt_ok = [r for r in rows if all(r[1]["safe"][4])]
+    print(f"safe mode: CAPT precondition held (paths clear of the leader) in {len(capt_ok)}/{len(rows)} cases; "
+          f"close pairs in those: {sum(r[1]['safe'][0] for r in capt_ok)}")
+    both = [r for r in rows if r[1]["direct"][2] is not None and r[1]["safe"][2] is not None]
+    makespan = np.array([r[1]["safe"][2] / max(r[1]["direct"][2], 1e-9) for r in both])
+    length = np.array([r[1]["safe"][3] / r[1]["direct"][3] for r in rows])
+    print(f"cost of safety (safe / default): makespan median {np.median(makespan):.2f}x "
+          f"(p90 {np.percentile(makespan, 90):.2f}x, {len(both)} cases where both settled), "
+          f"path length median {np.median(length):.3f}x (p90 {np.percentile(length, 90):.3f}x)")
+    never = [m for m in ("direct", "safe") if any(r[1][m][2] is None for r in rows)]
+    for mode in never:
+        print(f"{mode}: {sum(r[1][mode][2] is None for r in rows)} cases did not settle within 39 s")
+
+
+if __name__ == "__main__":
+    main()
