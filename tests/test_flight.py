@@ -111,3 +111,18 @@ def test_thrust_attitude_and_rotor_speeds():
     assert not saturated.any()
     _, saturated = rotor_speeds(np.array([1e6]), params)
     assert saturated.all()
+
+
+@pytest.mark.parametrize("call,message", [
+    (lambda p, v: braking_law(p, v, np.zeros((3, 3)), np.zeros(3), np.zeros(3), VehicleParams()), "position: drone 1"),
+    (lambda p, v: paper_law(v, p, np.zeros((3, 3)), 1.0, VehicleParams()), "velocity: drone 1"),
+    (lambda p, v: step(SwarmState(0.0, p, v), np.zeros((3, 3)), 0.01), "position: drone 1"),
+    (lambda p, v: step(SwarmState(0.0, v, v), np.zeros((3, 3)), 0.0), "dt: must be a positive"),
+    (lambda p, v: step(SwarmState(0.0, v, v), np.zeros((2, 3)), 0.01), "velocity|accel"),
+])
+def test_non_finite_or_bad_state_names_the_drone(call, message):
+    position = np.zeros((3, 3))
+    position[1, 2] = np.inf
+    velocity = np.zeros((3, 3))
+    with pytest.raises(ValueError, match=message):
+        call(position, velocity)

@@ -195,3 +195,13 @@ def test_safe_transition_through_the_leader_is_flagged_and_kept_apart_reactively
     # circle around the leader -> lines behind it: front followers' straight paths cross the leader
     assert not switch["capt_precondition"] and switch["min_leader_clearance_m"] < scenario.safety_distance_m
     assert summary["safety"]["checks"]["separation"]  # the reactive layer kept everyone apart
+
+
+def test_random_losses_follow_the_seed():
+    overrides = SHORT + ["faults.loss_rate_per_s=0.01"]
+    first = simulate(resolve_scenario("exp1", overrides)).faults
+    again = simulate(resolve_scenario("exp1", overrides)).faults
+    other = simulate(resolve_scenario("exp1", overrides + ["seed=7"])).faults
+    lost = [i for f in first for i in f["lost"]]
+    assert first == again and len(lost) >= 1  # 24 drones x 30 s x 0.01/s: ~7 expected
+    assert [i for f in other for i in f["lost"]] != lost

@@ -29,6 +29,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .dynamics import validate_state
+
 __all__ = ["ControlLaw", "VehicleParams", "BrakingGains", "paper_law", "braking_law", "cap_norm"]
 
 _EPSILON = 1e-9
@@ -67,7 +69,8 @@ def cap_norm(vectors: np.ndarray, limit: float) -> np.ndarray:
     return vectors * scale
 
 
-def paper_law(position, velocity, target, lookahead_s: float, params: VehicleParams) -> np.ndarray:
+def paper_law(position, velocity, target, lookahead_s: float, params: VehicleParams, *,
+              check: bool = True) -> np.ndarray:
     """The paper's acceleration ``a_req`` (N, 3), m/s^2, world frame.
 
     Parameters
@@ -75,7 +78,11 @@ def paper_law(position, velocity, target, lookahead_s: float, params: VehiclePar
     position, velocity : (N, 3) — m, m/s, world frame
     target : (N, 3) — m, each follower's assigned slot at ``t + lookahead_s`` (the paper's p')
     lookahead_s : float — the paper's Δt, s
+    check : bool — raise ``ValueError`` naming the drone for a non-finite input (default)
     """
+    if check:
+        validate_state(position, velocity)
+        validate_state(target, names=("target",))
     desired_velocity = (target - position) / lookahead_s
     change = desired_velocity - velocity
     size = np.linalg.norm(change, axis=1, keepdims=True)
@@ -84,7 +91,7 @@ def paper_law(position, velocity, target, lookahead_s: float, params: VehiclePar
 
 
 def braking_law(position, velocity, slot_position, slot_velocity, slot_acceleration,
-                params: VehicleParams, gains: BrakingGains = BrakingGains()) -> np.ndarray:
+                params: VehicleParams, gains: BrakingGains = BrakingGains(), *, check: bool = True) -> np.ndarray:
     """Acceleration (N, 3), m/s^2, world frame, that brakes in time and feeds the slot's motion forward.
 
     Parameters
@@ -93,6 +100,8 @@ def braking_law(position, velocity, slot_position, slot_velocity, slot_accelerat
     slot_position : (N, 3) — m, each follower's slot *now* (not projected)
     slot_velocity, slot_acceleration : (3,) or (N, 3) — m/s, m/s^2, the slots' motion (the leader's)
     """
+    if check:
+        validate_state(position, velocity)
     error = slot_position - position
     distance = np.linalg.norm(error, axis=1, keepdims=True)
     approach = np.minimum(np.sqrt(2 * gains.braking_fraction * params.max_accel_mps2 * distance),

@@ -284,7 +284,7 @@ class _Run:
             goal = p_leader + reference @ rotation.T
             self.slot_now[followers] = p_leader + self.transition.goal_offsets @ rotation.T
             self.accel[followers] = braking_law(measured, velocity, goal, v_leader + d_reference @ rotation.T,
-                                                a_leader + dd_reference @ rotation.T, self.vehicle, self.gains)
+                                                a_leader + dd_reference @ rotation.T, self.vehicle, self.gains, check=False)
         else:
             self.transition = None
             self.follower_control(t, key, followers, formation, measured, velocity, p_leader, v_leader, a_leader)
@@ -292,7 +292,7 @@ class _Run:
             reference = self.plan.state(t)
             i = [self.leader]
             self.accel[i] = braking_law(self.state.position[i], self.state.velocity[i], reference[0][None],
-                                        reference[1], reference[2], self.vehicle, self.gains)
+                                        reference[1], reference[2], self.vehicle, self.gains, check=False)
         if self.guarded and self.transition is None:
             error = np.linalg.norm(self.slot_now[followers] - self.state.position[followers], axis=1)
             self.guarded = not bool(np.nanmax(error, initial=0.0) <= s.tolerance_m)
@@ -315,10 +315,10 @@ class _Run:
         self.slot_now[followers] = slot_now
         if s.control.law == "paper":
             goal = np.where(has_slot[:, None], targets[np.maximum(slot_of, 0)], measured + v_leader * lookahead)
-            self.accel[followers] = paper_law(measured, velocity, goal, lookahead, self.vehicle)
+            self.accel[followers] = paper_law(measured, velocity, goal, lookahead, self.vehicle, check=False)
         else:
             goal = np.where(has_slot[:, None], slot_now, measured)
-            self.accel[followers] = braking_law(measured, velocity, goal, v_leader, a_leader, self.vehicle, self.gains)
+            self.accel[followers] = braking_law(measured, velocity, goal, v_leader, a_leader, self.vehicle, self.gains, check=False)
 
     def net_accel(self, dt):
         """Commanded acceleration plus wind for flying drones; free fall for lost ones."""
@@ -384,7 +384,7 @@ def simulate(scenario: Scenario, *, progress=None) -> SimResult:
                 progress(t, s.duration_s)
             if k == n_steps:
                 break
-            run.state = step(run.state, run.net_accel(dt), dt, run.vehicle.max_speed_mps)
+            run.state = step(run.state, run.net_accel(dt), dt, run.vehicle.max_speed_mps, check=False)
     except KeyboardInterrupt:
         error = SimulationError(f"interrupted at t = {t:.2f} s", interrupted=True)
     except SimulationError as failure:
