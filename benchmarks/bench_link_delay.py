@@ -61,7 +61,7 @@ def main(argv=None):
         ax.plot(delays, means, "o-", label=f"mean, packet loss {loss:.0%}")
         ax.plot(delays, p95s, "s--", label=f"95th percentile, packet loss {loss:.0%}")
     ax.set_xlabel("link delay (s)")
-    ax.set_ylabel("distance to slot after assembly (m)")
+    ax.set_ylabel("distance to slot, t = 15..50 s (m)")
     ax.set_title("Experiment 1: formation error vs leader-link delay")
     ax.legend(fontsize=8)
     fig.tight_layout()
