@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from swarmshape.actuators import GRAVITY_MPS2, QuadrotorParams, attitude_from_thrust, rotor_speeds, thrust_vector
-from swarmshape.control import BrakingGains, VehicleParams, braking_law, paper_law
+from swarmshape.control import VehicleParams, braking_law, paper_law
 from swarmshape.dynamics import SwarmState, step
 from swarmshape.leader import peak_acceleration, plan_leader
 

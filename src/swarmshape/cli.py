@@ -67,16 +67,13 @@ def _run(args) -> int:
             print(f"swarmshape: {args.scenario}: {problem}", file=sys.stderr)
         return 2
     out = args.out or Path("runs") / scenario.name
-    progress = None
     bar = None
     if not args.quiet:
         from tqdm import tqdm
 
         bar = tqdm(total=scenario.duration_s, unit="sim s", desc=scenario.name,
                    bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.1f}/{total:.0f} sim s [{elapsed}<{remaining}]")
-
-        def progress(done, total):
-            bar.update(done - bar.n)
+    progress = None if bar is None else (lambda done, total: bar.update(done - bar.n))
     status = 0
     try:
         result = simulate(scenario, progress=progress)

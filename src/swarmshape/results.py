@@ -1,0 +1,111 @@
+"""Results of a simulation: :class:`SimResult`, :class:`SimulationError`, preallocated histories."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .leader import LeaderPlan
+from .scenario import Scenario
+
+__all__ = ["SimResult", "SimulationError", "History"]
+
+
+@dataclass(frozen=True, eq=False)
+class SimResult:
+    """Histories of one run, recorded every ``scenario.record_period_s``.
+
+    Attributes
+    ----------
+    time : (T,) — s
+    position, velocity, accel : (T, N, 3) — m, m/s, m/s^2, world frame (accel: the command)
+    thrust : (T, N, 3) — N, world frame (includes m·g along z with gravity compensation)
+    slot_of : (T, N) int — follower's slot in the active formation; -1 for leader, lost, spare
+    slot_position : (T, N, 3) — m, world: the assigned slot *now* (NaN without a slot)
+    leader_id : (T,) int — the drone leading (-1 while leaderless);  alive : (T, N) bool
+    formation_index : (T,) int — index into ``formation_names`` of the active formation
+    phases : list of (formation name, start_s) — a new phase at each formation change or fault
+    faults, transitions : lists of dicts (see ``summary()``)
+    slot_changes : (K, 4) float — rows ``(t_s, drone, old_slot, new_slot)`` after the first assignment
+    assignment_solve_s : (S,) — wall seconds of each assignment solve
+    safety : dict — the safety monitor's report (checked every dt step)
+    close_pairs : (P, 2) int — distinct pairs that came closer than ``safety_distance_m``
+    path_length_m : (N,) — m, distance flown by each drone
+    completed : bool — False for a run stopped early (``stop_reason`` says why)
+    """
+
+    scenario: Scenario
+    leader_plan: LeaderPlan
+    time: np.ndarray
+    position: np.ndarray
+    velocity: np.ndarray
+    accel: np.ndarray
+    thrust: np.ndarray
+    slot_of: np.ndarray
+    slot_position: np.ndarray
+    leader_id: np.ndarray
+    alive: np.ndarray
+    formation_index: np.ndarray
+    formation_names: list
+    phases: list
+    faults: list
+    transitions: list
+    slot_changes: np.ndarray
+    assignment_solve_s: np.ndarray
+    safety: dict
+    close_pairs: np.ndarray
+    path_length_m: np.ndarray
+    wall_time_s: float = 0.0
+    completed: bool = True
+    stop_reason: str | None = None
+    extra: dict = field(default_factory=dict)
+
+    @property
+    def min_separation_m(self) -> float:
+        return self.safety["min_separation_m"]
+
+    @property
+    def min_separation_at_s(self) -> float:
+        return self.safety["min_separation_at_s"]
+
+    def summary(self) -> dict:
+        """The summary contract (what ``summary.json`` holds); see :func:`swarmshape.metrics.summarize`."""
+        from .metrics import summarize
+
+        return summarize(self)
+
+
+class SimulationError(RuntimeError):
+    """The simulation could not go on; ``partial`` holds everything recorded up to then."""
+
+    def __init__(self, message: str, partial: SimResult | None = None, interrupted: bool = False):
+        super().__init__(message)
+        self.partial, self.interrupted = partial, interrupted
+
+
+class History:
+    """Preallocated histories, filled by frame index."""
+
+    def __init__(self, n_records: int, n: int):
+        self.arrays = {k: np.empty((n_records, n, 3)) for k in ("position", "velocity", "accel", "thrust", "slot_position")}
+        self.slot_of = np.empty((n_records, n), dtype=np.int64)
+        self.alive = np.empty((n_records, n), dtype=bool)
+        self.time = np.empty(n_records)
+        self.leader_id = np.empty(n_records, dtype=np.int64)
+        self.formation = np.empty(n_records, dtype=np.int64)
+        self.count = 0
+
+    def record(self, t, position, velocity, accel, thrust, slot_of, slot_position, alive, leader, formation):
+        r = self.count
+        self.time[r], self.leader_id[r], self.formation[r] = t, leader, formation
+        for key, value in (("position", position), ("velocity", velocity), ("accel", accel),
+                           ("thrust", thrust), ("slot_position", slot_position)):
+            self.arrays[key][r] = value
+        self.slot_of[r], self.alive[r] = slot_of, alive
+        self.count += 1
+
+    def trimmed(self):
+        c = self.count
+        return ({k: v[:c] for k, v in self.arrays.items()}, self.slot_of[:c], self.alive[:c], self.time[:c],
+                self.leader_id[:c], self.formation[:c])
