@@ -44,11 +44,16 @@ def plot_tracking_error(result, drone: int | None = None, ax=None):
         ax.plot(result.time, error[:, axis], label=f"{name} error")
     tol = result.scenario.tolerance_m
     ax.axhspan(-tol, tol, color="green", alpha=0.15, label=f"±{tol:g} m tolerance")
-    for name, start in result.phases[1:]:
-        ax.axvline(start, color="k", ls="--", lw=0.8)
+    return _time_axes(ax, result, "position - slot (m)", f"follower {drone}: error to its slot")
+
+
+def _time_axes(ax, result, ylabel, title):
+    """Phase starts as dashed lines, time on x, labels and legend."""
+    for _, start in result.phases[1:]:
+        ax.axvline(start, color="k", ls="--", lw=0.6)
     ax.set_xlabel("time (s)")
-    ax.set_ylabel("position - slot (m)")
-    ax.set_title(f"follower {drone}: error to its slot")
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
     ax.legend(fontsize=8)
     return ax
 
@@ -90,13 +95,7 @@ def plot_formation_error(result, ax=None):
         label = f"lost {len(fault['lost'])}" if fault["lost"] else f"drone {fault['new_leader']} leads"
         ax.axvline(fault["at_s"], color="red", lw=0.8)
         ax.annotate(label, (fault["at_s"], ax.get_ylim()[1]), fontsize=7, rotation=90, va="top", ha="right", color="red")
-    for name, start in result.phases[1:]:
-        ax.axvline(start, color="k", ls="--", lw=0.5)
-    ax.set_xlabel("time (s)")
-    ax.set_ylabel("distance to slot (m)")
-    ax.set_title(f"{result.scenario.name}: formation error")
-    ax.legend(fontsize=8)
-    return ax
+    return _time_axes(ax, result, "distance to slot (m)", f"{result.scenario.name}: formation error")
 
 
 def plot_formations(formations, plane: str = "xy"):
