@@ -205,3 +205,15 @@ def test_random_losses_follow_the_seed():
     lost = [i for f in first for i in f["lost"]]
     assert first == again and len(lost) >= 1  # 24 drones x 30 s x 0.01/s: ~7 expected
     assert [i for f in other for i in f["lost"]] != lost
+
+
+def test_loss_with_slot_priorities_keeps_the_inner_slots_filled():
+    scenario = resolve_scenario("exp1", SHORT + ["faults.losses=[{at_s=15.0, lose=[2, 5, 9]}]",
+                                                 "faults.on_loss='priority'"])
+    result = simulate(scenario)
+    last = result.slot_of[-1]
+    flying = np.nonzero(result.alive[-1])[0]
+    followers = flying[flying != result.leader_id[-1]]
+    # 21 followers left for 24 slots: exactly the 21 most important (first) slots are held
+    assert sorted(last[followers].tolist()) == list(range(followers.size))
+    assert result.summary()["faults"][0]["recovery_s"] is not None

@@ -8,7 +8,16 @@ import numpy as np
 
 from .assignment import Assignment, assign, cost_matrix
 
-__all__ = ["Assigner"]
+__all__ = ["Assigner", "slot_priority"]
+
+
+def slot_priority(targets) -> np.ndarray:
+    """Slot priorities when followers are fewer than slots: earlier slots in the template first.
+
+    Every built-in template lists the slots nearest the leader first (V and lines by rank along
+    the arm or line, circles inner ring first, grids front row first); a CSV's row order is its
+    priority."""
+    return -np.arange(len(targets), dtype=float)
 
 
 class Assigner:
@@ -33,8 +42,9 @@ class Assigner:
         if same_problem and self.config.policy == "on_change":
             return self.slot_of[followers]
         start = time.perf_counter()
+        priority = slot_priority(targets) if len(positions) < len(targets) else None
         result = assign(positions, targets, objective=self.config.objective, transform=self.config.transform,
-                        warm_start=self.previous if same_problem else None)
+                        slot_priority=priority, warm_start=self.previous if same_problem else None)
         self.solve_seconds.append(time.perf_counter() - start)
         new = result.slot_of
         if same_problem and self.config.hysteresis_m > 0:

@@ -137,6 +137,10 @@ class FaultsConfig(_Model):
     losses: list[LossEvent] = []
     loss_rate_per_s: NonNegative = 0.0
     failover_delay_s: NonNegative = 0.5
+    #: After a loss: "regenerate" the formation for the new count, or "priority": keep every slot
+    #: of the full formation and fill the most important ones (template order: nearest the
+    #: leader first; see swarmshape.assigner.slot_priority).
+    on_loss: Literal["regenerate", "priority"] = "regenerate"
 
 
 class LinkConfig(_Model):

@@ -163,7 +163,8 @@ class _Run:
             self.phases.append((name, t))
         formation_changed = self.phase_key is None or key[0] != self.phase_key[0]
         self.phase_key = key
-        formation = self.formation(name, followers.size)
+        keep_slots = s.faults.on_loss == "priority"
+        formation = self.formation(name, s.n_followers if keep_slots else followers.size)
         self.yaw = _yaw(s, name, v_leader, self.yaw)
         measured = self.state.position[followers]
         if s.link.position_noise_m > 0:

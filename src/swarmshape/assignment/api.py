@@ -225,12 +225,12 @@ def _usable_warm_start(warm_start, n, m, objective, transform, priority):
         return None
     if not isinstance(warm_start, Assignment):
         raise ValueError(f"warm_start: expected an Assignment, got {type(warm_start).__name__}")
-    if warm_start.slot_of.size != n or warm_start.slot_duals is None or warm_start.slot_duals.size != m:
+    if warm_start.slot_of.size != n or (warm_start.slot_duals is not None and warm_start.slot_duals.size != m):
         raise ValueError(f"warm_start: was made for {warm_start.slot_of.size} drones and "
                          f"{warm_start.n_slots} slots, not {n} and {m}")
     if objective is Objective.BOTTLENECK or transform is Transform.PAPER or priority is not None:
         return None
-    if warm_start.objective is not objective or warm_start.transform is not transform:
+    if warm_start.slot_duals is None or warm_start.objective is not objective or warm_start.transform is not transform:
         return None
     return warm_start
 
