@@ -173,8 +173,9 @@ class _Run:
         rotation = yaw_rotation(self.yaw)
         if s.assignment.transition == "safe" and formation_changed:
             offsets = (measured - p_leader) @ rotation
+            room = s.vehicle.max_speed_mps - float(np.linalg.norm(v_leader))
             self.transition = plan_safe_transition(t, offsets, formation.offsets, s.safety_distance_m,
-                                                   s.vehicle.max_accel_mps2)
+                                                   s.vehicle.max_accel_mps2, room)
             self.transitions.append(self.transition.report())
             self.assigner.adopt(t, key, followers, self.transition.slot_of)
             self.guarded = not self.transition.precondition_holds

@@ -78,19 +78,26 @@ def leader_clearance(start_offsets, goal_offsets) -> float:
 
 
 def plan_safe_transition(t: float, start_offsets, slot_offsets, safety_distance_m: float,
-                         max_accel_mps2: float) -> SafeTransition:
+                         max_accel_mps2: float, speed_room_mps: float = math.inf) -> SafeTransition:
     """Assign by squared distance and size the shared profile; check CAPT's precondition.
 
     The leader stays at the origin of the formation frame and is not part of the assignment, so
     CAPT's pairwise argument does not cover it: its clearance from every straight path is checked
     exactly instead, and the precondition holds only if that clearance is at least the safety
     distance too. (A circle around the leader reconfiguring into lines behind it fails this: the
-    front followers' paths cross the leader.)"""
+    front followers' paths cross the leader.)
+
+    ``speed_room_mps`` is how much faster than the leader a follower may fly (its speed limit
+    minus the leader's speed now): the profile's peak relative speed ``1.5 D / T`` stays within
+    80 % of it, so no follower is held back by its speed limit and leaves its line.
+    """
     start_offsets = np.asarray(start_offsets, float)
     result = assign(start_offsets, slot_offsets, objective="sum_squared")
     goals = slot_offsets[result.slot_of]
     longest = float(np.linalg.norm(goals - start_offsets, axis=1).max())
     duration = math.sqrt(6 * longest / (ACCEL_SHARE * max_accel_mps2)) if longest > 0 else 0.0
+    if longest > 0 and speed_room_mps < math.inf:
+        duration = max(duration, 1.5 * longest / (0.8 * max(speed_room_mps, 1e-3)))
     need = 2 * math.sqrt(2) * safety_distance_m / 2
     start_gap, goal_gap = _min_gap(start_offsets), _min_gap(goals)
     clearance = leader_clearance(start_offsets, goals)
