@@ -1,8 +1,8 @@
 """Safety monitor: closest approach, close pairs, speed, acceleration and altitude limits.
 
 :class:`SafetyMonitor` is updated once per integration step with the whole swarm's ``(N, 3)``
-arrays. Distances come from ``scipy.spatial.distance.pdist`` for small swarms and from a k-d
-tree (``scipy.spatial.cKDTree``) above ``PDIST_MAX_DRONES``; nothing loops over drones in Python
+arrays. Distances come from a compiled all-pairs loop for small swarms and from a k-d tree
+(``scipy.spatial.cKDTree``) above ``PDIST_MAX_DRONES``; nothing loops over drones in Python
 except over the (rare) pairs that are actually closer than the safety distance.
 """
 
@@ -12,12 +12,47 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 from scipy.spatial import cKDTree
-from scipy.spatial.distance import pdist
 
 __all__ = ["SafetyLimits", "SafetyMonitor", "PDIST_MAX_DRONES"]
 
 PDIST_MAX_DRONES = 400  # above this, a k-d tree finds close pairs faster than all distances
+
+
+@njit(cache=True)
+def _all_pairs(position, safety):
+    """Closest pair and every pair closer than ``safety`` by checking all pairs (small swarms).
+
+    Returns ``(distance, i, j, close)`` with ``close`` a (P, 3) array of ``i, j, distance``.
+    """
+    n = position.shape[0]
+    best, best_i, best_j = np.inf, -1, -1
+    count = 0
+    limit = safety * safety
+    for i in range(n):
+        for j in range(i + 1, n):
+            dx = position[i, 0] - position[j, 0]
+            dy = position[i, 1] - position[j, 1]
+            dz = position[i, 2] - position[j, 2]
+            d2 = dx * dx + dy * dy + dz * dz
+            if d2 < best:
+                best, best_i, best_j = d2, i, j
+            if d2 < limit:
+                count += 1
+    close = np.empty((count, 3))
+    if count:
+        k = 0
+        for i in range(n):
+            for j in range(i + 1, n):
+                dx = position[i, 0] - position[j, 0]
+                dy = position[i, 1] - position[j, 1]
+                dz = position[i, 2] - position[j, 2]
+                d2 = dx * dx + dy * dy + dz * dz
+                if d2 < limit:
+                    close[k, 0], close[k, 1], close[k, 2] = i, j, np.sqrt(d2)
+                    k += 1
+    return np.sqrt(best), best_i, best_j, close
 
 
 @dataclass(frozen=True)
@@ -45,18 +80,20 @@ class SafetyMonitor:
         self.pairs: dict[tuple[int, int], dict] = {}
         self.worst = {"speed": (0.0, math.nan, -1), "accel": (0.0, math.nan, -1),
                       "low": (math.inf, math.nan, -1), "high": (-math.inf, math.nan, -1)}
-        if n <= PDIST_MAX_DRONES:
-            self._rows, self._cols = np.triu_indices(n, k=1)
 
     def update(self, t: float, position, velocity, accel, active=None):
         """Record one step. ``active`` (N,) bool selects the drones still flying (default all)."""
-        ids = np.arange(self.n) if active is None else np.nonzero(active)[0]
+        if active is None:
+            ids = np.arange(self.n)
+        else:
+            ids = np.nonzero(active)[0]
+            position, velocity, accel = position[ids], velocity[ids], accel[ids]
         if ids.size >= 2:
-            self._separation(t, position[ids], ids)
-        self._extreme("speed", t, np.linalg.norm(velocity[ids], axis=1), ids, np.argmax)
-        self._extreme("accel", t, np.linalg.norm(accel[ids], axis=1), ids, np.argmax)
-        self._extreme("low", t, position[ids, 2], ids, np.argmin)
-        self._extreme("high", t, position[ids, 2], ids, np.argmax)
+            self._separation(t, position, ids)
+        self._extreme("speed", t, np.sqrt(np.einsum("ij,ij->i", velocity, velocity)), ids, np.argmax)
+        self._extreme("accel", t, np.sqrt(np.einsum("ij,ij->i", accel, accel)), ids, np.argmax)
+        self._extreme("low", t, position[:, 2], ids, np.argmin)
+        self._extreme("high", t, position[:, 2], ids, np.argmax)
 
     def _extreme(self, key, t, values, ids, pick):
         if values.size == 0:
@@ -69,12 +106,10 @@ class SafetyMonitor:
 
     def _separation(self, t, position, ids):
         safety = self.limits.distance_m
-        if ids.size == self.n and self.n <= PDIST_MAX_DRONES:
-            distances = pdist(position)
-            k = int(np.argmin(distances))
-            closest, pair = float(distances[k]), (int(self._rows[k]), int(self._cols[k]))
-            close = np.nonzero(distances < safety)[0]
-            found = zip(self._rows[close], self._cols[close], distances[close])
+        if ids.size <= PDIST_MAX_DRONES:
+            closest, a, b, close = _all_pairs(np.ascontiguousarray(position), safety)
+            pair = (int(ids[a]), int(ids[b]))
+            found = ((ids[int(i)], ids[int(j)], d) for i, j, d in close)
         else:
             tree = cKDTree(position)
             nearest, index = tree.query(position, k=2)
@@ -85,7 +120,8 @@ class SafetyMonitor:
             found = ((ids[a], ids[b], d) for (a, b), d in zip(local, gaps))
         if closest < self.min_separation_m:
             self.min_separation_m, self.min_separation_at_s, self.closest_pair = closest, t, pair
-        lookup = {int(d): k for k, d in enumerate(ids)} if ids.size != self.n else None
+        found = list(found)
+        lookup = {int(d): k for k, d in enumerate(ids)} if found and ids.size != self.n else None
         for a, b, gap in found:
             a, b = int(min(a, b)), int(max(a, b))
             record = self.pairs.get((a, b))
