@@ -37,7 +37,7 @@ def main(argv=None):
     for n, seconds in cases:
         for policy in ("every_step", "on_change"):
             wall, solve_ms, solves = run(n, seconds, policy)
-            print(f"{n:>6} {policy:<11} {seconds:6.1f} {wall:8.2f} {wall / seconds:15.4f} {seconds / wall:12.1f} "
+            print(f"{n:>6} {policy:<11} {seconds:6.1f} {wall:8.2f} {wall / seconds:15.4f} {seconds / wall:12.3g} "
                   f"{solve_ms:11.3f}", flush=True)
 
 
