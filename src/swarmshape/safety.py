@@ -20,11 +20,21 @@ __all__ = ["SafetyLimits", "SafetyMonitor", "PDIST_MAX_DRONES"]
 PDIST_MAX_DRONES = 400  # above this, a k-d tree finds close pairs faster than all distances
 
 
+@njit(cache=True, inline="always")
+def _squared_gap(position, i, j):
+    dx = position[i, 0] - position[j, 0]
+    dy = position[i, 1] - position[j, 1]
+    dz = position[i, 2] - position[j, 2]
+    return dx * dx + dy * dy + dz * dz
+
+
 @njit(cache=True)
 def _all_pairs(position, safety):
     """Closest pair and every pair closer than ``safety`` by checking all pairs (small swarms).
 
-    Returns ``(distance, i, j, close)`` with ``close`` a (P, 3) array of ``i, j, distance``.
+    Returns ``(distance, i, j, close)`` with ``close`` a (P, 3) array of ``i, j, distance``. A
+    first pass finds the closest pair and counts the close ones (usually none), a second pass,
+    only when there are some, fills them in: no per-step allocation of all pair distances.
     """
     n = position.shape[0]
     best, best_i, best_j = np.inf, -1, -1
@@ -32,26 +42,19 @@ def _all_pairs(position, safety):
     limit = safety * safety
     for i in range(n):
         for j in range(i + 1, n):
-            dx = position[i, 0] - position[j, 0]
-            dy = position[i, 1] - position[j, 1]
-            dz = position[i, 2] - position[j, 2]
-            d2 = dx * dx + dy * dy + dz * dz
+            d2 = _squared_gap(position, i, j)
             if d2 < best:
                 best, best_i, best_j = d2, i, j
             if d2 < limit:
                 count += 1
     close = np.empty((count, 3))
-    if count:
-        k = 0
-        for i in range(n):
-            for j in range(i + 1, n):
-                dx = position[i, 0] - position[j, 0]
-                dy = position[i, 1] - position[j, 1]
-                dz = position[i, 2] - position[j, 2]
-                d2 = dx * dx + dy * dy + dz * dz
-                if d2 < limit:
-                    close[k, 0], close[k, 1], close[k, 2] = i, j, np.sqrt(d2)
-                    k += 1
+    k = 0
+    for i in range(n if count else 0):
+        for j in range(i + 1, n):
+            d2 = _squared_gap(position, i, j)
+            if d2 < limit:
+                close[k, 0], close[k, 1], close[k, 2] = i, j, np.sqrt(d2)
+                k += 1
     return np.sqrt(best), best_i, best_j, close
 
 
