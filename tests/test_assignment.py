@@ -273,3 +273,61 @@ def test_warm_start_shape_mismatch_is_an_error():
     previous = assign(np.zeros((3, 3)), np.eye(3))
     with pytest.raises(ValueError, match="warm_start: was made for 3 drones"):
         assign(np.zeros((4, 3)), np.zeros((4, 3)), warm_start=previous)
+
+
+def _relabelled_as_bottleneck(result):
+    from dataclasses import replace
+    return replace(result, objective=Objective.BOTTLENECK, cost=result.max_distance_m)
+
+
+def test_verify_bottleneck_certifies_the_min_max_itself():
+    rng = np.random.default_rng(11)
+    rejected = 0
+    for _ in range(40):
+        positions, slots = rng.normal(0, 20, (9, 3)), rng.normal(0, 20, (9, 3))
+        cost = cost_matrix(positions, slots, "bottleneck")
+        best = assign(positions, slots, objective="bottleneck")
+        assert verify(cost, best)
+        min_sum = assign(positions, slots)
+        fake = _relabelled_as_bottleneck(min_sum)
+        if min_sum.max_distance_m > best.cost + 1e-9:
+            # the min-sum matching's duals satisfy the tie-break check below its own longest move;
+            # only the min-max certificate can tell that a shorter longest move exists
+            assert not verify(cost, fake)
+            rejected += 1
+        else:
+            assert verify(cost, fake) == (min_sum.total_distance_m <= best.total_distance_m + 1e-9)
+    assert rejected >= 10
+    from dataclasses import replace
+    assert not verify(cost, replace(best, cost=best.cost - 1.0))  # claims a bottleneck it does not have
+
+
+@pytest.mark.parametrize("bad", [9, 100, -2])
+def test_verify_returns_false_for_out_of_range_slot(bad):
+    from dataclasses import replace
+    rng = np.random.default_rng(12)
+    positions, slots = rng.normal(0, 10, (9, 3)), rng.normal(0, 10, (9, 3))
+    for objective in Objective:
+        result = assign(positions, slots, objective=objective)
+        slot_of = result.slot_of.copy()
+        slot_of[3] = bad
+        assert verify(cost_matrix(positions, slots, objective), replace(result, slot_of=slot_of)) is False
+
+
+@pytest.mark.parametrize("shape", [(8, 8), (1, 1), (2, 2), (30, 30), (5, 9), (9, 5)])
+@pytest.mark.parametrize("value", [0.0, 1.0, 7.5])
+def test_ties_give_the_identity_like_scipy(shape, value):
+    cost = np.full(shape, value)
+    rows, cols = linear_sum_assignment(cost)
+    scipy_rows, scipy_cols = scipy_lsa(cost)
+    np.testing.assert_array_equal(rows, scipy_rows)
+    np.testing.assert_array_equal(cols, scipy_cols)
+    np.testing.assert_array_equal(cols, np.arange(min(shape)))
+
+
+def test_drones_sitting_equally_well_keep_their_slots():
+    # every drone at the centre of a ring of slots: all costs equal, nobody should swap
+    slots = np.column_stack([np.cos(np.linspace(0, 2 * np.pi, 12, endpoint=False)),
+                             np.sin(np.linspace(0, 2 * np.pi, 12, endpoint=False)), np.zeros(12)])
+    result = assign(np.zeros((12, 3)), slots)
+    np.testing.assert_array_equal(result.slot_of, np.arange(12))

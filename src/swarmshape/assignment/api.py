@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import km
-from .bottleneck import bottleneck_threshold
+from .bottleneck import bottleneck_threshold, has_matching_below
 from .costs import Objective, Transform, cost_matrix, paper_weights
 from .lsa import solve_oriented
 
@@ -252,44 +252,63 @@ def _result(slot_of, base, distances, objective, transform, drone_duals, slot_du
 
 
 def verify(cost, assignment: Assignment, *, rtol: float = 1e-9) -> bool:
-    """Certify that ``assignment`` is optimal for ``cost`` from its duals alone, in O(N·M).
+    """Certify that ``assignment`` is optimal for ``cost``, without re-solving.
 
-    Checks that each drone has at most one slot and each slot at most one drone, that
-    ``min(N, M)`` pairs are matched, dual feasibility ``u_i + v_j <= C_ij`` on every allowed pair,
-    equality on matched pairs (complementary slackness) and, for rectangular problems, zero labels
-    on the unmatched side with all labels on that side <= 0. Together these prove the matching's
-    total is minimal (LP duality), without re-solving.
+    For ``SUM`` and ``SUM_SQUARED`` (and the paper's transform) the certificate is the duals, in
+    O(N·M): each drone has at most one slot and each slot at most one drone, ``min(N, M)`` pairs
+    are matched, dual feasibility ``u_i + v_j <= C_ij`` on every allowed pair, equality on
+    matched pairs (complementary slackness) and, for rectangular problems, zero labels on the
+    unmatched side with all labels on that side <= 0. Together these prove the matching's total
+    is minimal (LP duality).
+
+    For ``BOTTLENECK`` it checks, in this order, that the claimed ``assignment.cost`` is the
+    matching's own longest entry ``t``; that no complete matching uses only entries below ``t``
+    (one Hopcroft–Karp maximum matching on the pairs ``C_ij < t - tol``, which proves ``t`` is
+    the least achievable longest move); and, with the duals, that the total is minimal among
+    matchings whose entries are all ``<= t`` (the tie-break).
 
     Parameters
     ----------
     cost : (N, M) array_like
         ``cost_matrix(positions, slots, assignment.objective)``, with ``+inf`` for forbidden
-        pairs. For ``transform="paper"`` the paper's weights are derived from it; for
-        ``BOTTLENECK`` the entries above ``assignment.cost`` are treated as forbidden (this
-        certifies the minimum total within the bottleneck, not the bottleneck value itself).
+        pairs. For ``transform="paper"`` the paper's weights are derived from it.
     assignment : Assignment
         A result of :func:`assign` made without ``slot_priority``.
     rtol : float
         Tolerance relative to the largest finite cost.
+
+    Returns
+    -------
+    bool
+        False for any violated condition, including a ``slot_of`` that is out of range,
+        repeats a slot, or has the wrong shape.
     """
     if assignment.drone_duals is None or assignment.slot_duals is None:
         raise ValueError("assignment: has no duals (made with slot_priority), cannot be certified")
     cost = np.array(cost, dtype=np.float64)
-    if assignment.transform is Transform.PAPER:
-        cost = -paper_weights(cost)
-    if assignment.objective is Objective.BOTTLENECK:
-        cost = np.where(cost <= assignment.cost, cost, np.inf)
+    if cost.ndim != 2:
+        raise ValueError(f"cost: expected a matrix (2-D array), got a {cost.ndim}-D array")
     n, m = cost.shape
-    slot_of = assignment.slot_of
+    slot_of = np.asarray(assignment.slot_of)
     u, v = assignment.drone_duals, assignment.slot_duals
-    if slot_of.shape != (n,) or v.shape != (m,):
+    if slot_of.shape != (n,) or u.shape != (n,) or v.shape != (m,) or slot_of.dtype.kind not in "iu":
+        return False
+    if slot_of.size and (slot_of.min() < -1 or slot_of.max() >= m):
         return False
     assigned = np.nonzero(slot_of >= 0)[0]
     slots_used = slot_of[assigned]
     if assigned.size != min(n, m) or np.unique(slots_used).size != slots_used.size:
         return False
+    if assignment.transform is Transform.PAPER:
+        cost = -paper_weights(cost)
     finite = np.isfinite(cost)
     scale = rtol * max(1.0, float(np.abs(cost[finite]).max()) if finite.any() else 1.0)
+    if assignment.objective is Objective.BOTTLENECK:
+        longest = float(cost[assigned, slots_used].max()) if assigned.size else 0.0
+        if not abs(longest - assignment.cost) <= scale or has_matching_below(cost, longest - scale):
+            return False
+        cost = np.where(cost <= longest + scale, cost, np.inf)
+        finite = np.isfinite(cost)
     reduced = np.where(finite, cost - u[:, None] - v[None, :], np.inf)
     if reduced.min() < -scale:
         return False

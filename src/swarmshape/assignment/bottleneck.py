@@ -15,7 +15,7 @@ from numba import njit
 
 from .km import InfeasibleError
 
-__all__ = ["bottleneck_threshold"]
+__all__ = ["bottleneck_threshold", "has_matching_below"]
 
 
 @njit(cache=True)
@@ -131,3 +131,15 @@ def bottleneck_threshold(cost: np.ndarray) -> float:
         else:
             lo = mid + 1
     return float(candidates[lo])
+
+
+def has_matching_below(cost: np.ndarray, threshold: float) -> bool:
+    """True if ``min(n, m)`` pairs can be matched using only entries strictly below ``threshold``.
+
+    The min-max half of a bottleneck certificate: a matching whose longest entry is ``t`` is
+    bottleneck-optimal exactly when this is False for ``t`` (König: then some set of rows has
+    fewer neighbours below ``t`` than members, so every complete matching uses an entry >= t).
+    ``cost`` is any (n, m) float matrix; +inf entries never count.
+    """
+    inner = cost if cost.shape[0] <= cost.shape[1] else cost.T
+    return bool(_saturates_rows(np.ascontiguousarray(inner < threshold)))

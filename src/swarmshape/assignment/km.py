@@ -31,6 +31,14 @@ with the sign flipped for minimisation).
 * **Step 7, extract the assignment** — ``col_of_row[i]`` is the column matched to row ``i``;
   row labels are recovered as ``u_i = C_{i, col_of_row[i]} - v_{col_of_row[i]}``.
 
+Ties
+----
+Among equally good choices the solver keeps drones where they are: column reduction gives a
+column to its diagonal row when that row ties for the column minimum, and the shortest-path phase
+prefers a free column among columns at the same distance (as scipy's solver does). On a constant
+matrix this returns the identity, as scipy does (its ``test_constant_cost_matrix``); on other
+ties the optimum found may still differ from scipy's, with the same total.
+
 Warm start
 ----------
 :func:`solve_warm` starts from a previous matching and column labels: it recomputes each row's
@@ -67,7 +75,7 @@ def _column_reduction(cost, v, col_of_row, row_of_col, free_rows):
     for i in range(n):  # row-major pass: cache friendly
         for j in range(n):
             c = cost[i, j]
-            if c < v[j]:
+            if c < v[j] or (c == v[j] and i == j):  # ties go to the diagonal: no needless swaps
                 v[j] = c
                 argmin_row[j] = i
     unique = np.ones(n, dtype=np.bool_)
@@ -174,7 +182,7 @@ def _shortest_augmenting_path(cost, v, col_of_row, row_of_col, start_row, slack,
         s = cost[start_row, j] - v[j]
         slack[j] = s
         parent[j] = start_row
-        if s < delta:
+        if s < delta or (s == delta and delta < np.inf and row_of_col[j] < 0 <= row_of_col[j_min]):
             delta = s
             j_min = j
     n_tree = 0
@@ -200,7 +208,7 @@ def _shortest_augmenting_path(cost, v, col_of_row, row_of_col, start_row, slack,
                 slack[j] = reduced
                 parent[j] = i
                 s = reduced
-            if s < delta:
+            if s < delta or (s == delta and delta < np.inf and row_of_col[j] < 0 <= row_of_col[j_min]):
                 delta = s
                 j_min = j
     # Label adjustment (the paper's Step 6), applied once: every tree column's label drops by
