@@ -1,11 +1,14 @@
 """Assignment solvers side by side: ours (cold, warm) vs scipy, lap.lapjv and munkres.
 
-Run:  python benchmarks/bench_assignment.py [--sizes 120 500 1000 2000] [--repeats 3]
+Run:  python benchmarks/bench_assignment.py [--sizes 120 500 1000 2000] [--instances 5] [--repeats 1]
 (peers: pip install -e '.[bench]').
 
-Every solver gets the same matrices in one process; the table shows the median time of the
-repeats and its ratio to scipy on that matrix. Every peer's total is checked against the optimum
-and a suboptimal answer is marked instead of being timed as if it were correct.
+Every solver gets the same matrices in one process. For each cell (size, kind) ``--instances``
+independent matrices are drawn; on each, every solver's time is the median of ``--repeats`` runs
+and its ratio to scipy on *that* matrix is taken. The table shows scipy's median time over the
+instances and, per solver, the median ratio with its spread (min–max over the instances). Every
+peer's total is checked against the optimum on every instance and a suboptimal answer is counted
+and left out of the ratios instead of being timed as if it were correct.
 
 Cost kinds: ``euclidean`` and ``squared`` — distances (m, m^2) from a Gaussian cloud
 (sigma = 200 m, the paper's Experiment 1) to a 3-layer V (60 deg, 50 m layers, 100 m spacing);
@@ -41,6 +44,7 @@ try:
 except ImportError:
     Munkres = None
 
+SOLVERS = ["scipy", "ours cold", "ours warm", "assign warm", "lap.lapjv", "munkres"]
 MUNKRES_MAX_N = 120  # pure Python: finishes in seconds only up to here
 LAP_LARGE = 1e6  # lap 0.5.13 mishandles costs above its internal LARGE: scale below it
 
@@ -114,29 +118,46 @@ def compile_times():
     return first, second
 
 
+def cell(n, kind, rng, instances, repeats):
+    """{solver: list of ratios to scipy}, scipy's seconds per instance, {solver: suboptimal count}."""
+    ratios, scipy_seconds, suboptimal = {}, [], {}
+    for _ in range(instances):
+        before, after, geometry, previous = make_instances(n, kind, rng)
+        results = run_peers(after, before, geometry, previous, repeats, n)
+        optimum, scipy_s = results["scipy"][1], results["scipy"][0]
+        scipy_seconds.append(scipy_s)
+        for name, (seconds, value) in results.items():
+            ok = value - optimum <= 1e-9 * max(1.0, abs(optimum))
+            if ok:
+                ratios.setdefault(name, []).append(seconds / scipy_s)
+            else:
+                suboptimal[name] = suboptimal.get(name, 0) + 1
+    return ratios, scipy_seconds, suboptimal
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--sizes", type=int, nargs="+", default=[120, 500, 1000, 2000])
     parser.add_argument("--kinds", nargs="+", default=["euclidean", "squared", "uniform"])
-    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--instances", type=int, default=5)
+    parser.add_argument("--repeats", type=int, default=1)
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args(argv)
     rng = np.random.default_rng(args.seed)
     linear_sum_assignment(np.eye(3))  # compile outside the timings
     km.solve_warm(np.eye(3), np.arange(3), np.zeros(3))
-    print(f"{'n':>5} {'kind':<10} {'solver':<11} {'median s':>10} {'x scipy':>8}  note")
+    print(f"{args.instances} instances per cell, median of {args.repeats} run(s) per instance")
+    print(f"{'n':>5} {'kind':<10} {'solver':<11} {'scipy s':>9} {'x scipy median':>15} {'[min, max]':>16}  note")
     for n in args.sizes:
         for kind in args.kinds:
-            before, after, geometry, previous = make_instances(n, kind, rng)
-            results = run_peers(after, before, geometry, previous, args.repeats, n)
-            optimum = results["scipy"][1]
-            scipy_s = results["scipy"][0]
-            for name, (seconds, value) in results.items():
-                excess = value - optimum
-                ok = excess <= 1e-9 * max(1.0, abs(optimum))
-                note = "" if ok else f"SUBOPTIMAL by {excess:.6g}: not timed"
-                shown = f"{seconds:10.4f} {seconds / scipy_s:8.2f}" if ok else f"{'-':>10} {'-':>8}"
-                print(f"{n:>5} {kind:<10} {name:<11} {shown}  {note}", flush=True)
+            ratios, scipy_seconds, suboptimal = cell(n, kind, rng, args.instances, args.repeats)
+            for name in [k for k in SOLVERS if k in ratios or k in suboptimal]:
+                values = ratios.get(name, [])
+                note = f"SUBOPTIMAL on {suboptimal[name]} instance(s), not timed there" if name in suboptimal else ""
+                shown = (f"{statistics.median(values):15.2f} [{min(values):6.2f}, {max(values):6.2f}]"
+                         if values else f"{'-':>15} {'-':>16}")
+                print(f"{n:>5} {kind:<10} {name:<11} {statistics.median(scipy_seconds):9.4f} {shown}  {note}",
+                      flush=True)
     first, cached = compile_times()
     print(f"\nfirst call in a fresh process: {first:.2f} s with an empty numba cache, "
           f"{cached:.2f} s with the cache filled (import included)")

@@ -6,9 +6,9 @@ import time
 
 import numpy as np
 
-from .assignment import Assignment, assign, cost_matrix
+from .assignment import Assignment, Objective, assign
 
-__all__ = ["Assigner", "slot_priority"]
+__all__ = ["Assigner", "slot_priority", "distance_norm"]
 
 
 def slot_priority(targets) -> np.ndarray:
@@ -20,12 +20,34 @@ def slot_priority(targets) -> np.ndarray:
     return -np.arange(len(targets), dtype=float)
 
 
+def distance_norm(positions, targets, slot_of, objective) -> float:
+    """The objective of a matching as a length, m: what ``hysteresis_m`` is compared with.
+
+    The assigned drones' straight-line distances ``d_i`` reduced by the norm that each objective
+    minimises: ``sum`` -> ``Σ d_i`` (L1), ``sum_squared`` -> ``sqrt(Σ d_i²)`` (L2),
+    ``bottleneck`` -> ``max d_i`` (L∞). Each is monotone in its objective, so "better by more than
+    ``hysteresis_m`` metres" means the same thing whatever the objective.
+    """
+    has = slot_of >= 0
+    distances = np.linalg.norm(targets[slot_of[has]] - positions[has], axis=1)
+    objective = Objective.parse(objective)
+    if objective is Objective.SUM:
+        return float(distances.sum())
+    if objective is Objective.SUM_SQUARED:
+        return float(np.sqrt(np.dot(distances, distances)))
+    return float(distances.max(initial=0.0))
+
+
 class Assigner:
     """Keeps every drone's slot (``slot_of``, (N,) with -1 for no slot) across control steps.
 
     ``key`` identifies the problem (formation name and the ids of the followers): while it stays
     the same, solves are warm-started (policy ``every_step``) or skipped (``on_change``); when it
     changes, the next solve is cold. Slot changes of followers present before and after are logged.
+
+    Hysteresis (``config.hysteresis_m``, m): within the same problem a new optimum replaces the
+    held matching only if it shortens :func:`distance_norm` (total, root-sum-square or longest
+    distance, by objective) by more than ``hysteresis_m``.
     """
 
     def __init__(self, config, n_drones: int):
@@ -49,9 +71,9 @@ class Assigner:
         new = result.slot_of
         if same_problem and self.config.hysteresis_m > 0:
             held = self.slot_of[followers]
-            has = held >= 0
-            old_cost = cost_matrix(positions, targets, result.objective)[np.nonzero(has)[0], held[has]].sum()
-            if result.cost > old_cost - self.config.hysteresis_m:
+            gain = (distance_norm(positions, targets, held, result.objective)
+                    - distance_norm(positions, targets, new, result.objective))
+            if gain <= self.config.hysteresis_m:
                 new = held
         self.previous = result
         self._set(t, key, followers, new)

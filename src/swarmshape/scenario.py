@@ -101,7 +101,7 @@ class AssignmentConfig(_Model):
     objective: Literal["sum", "sum_squared", "bottleneck"] = "sum"
     transform: Literal["exact", "paper"] = "exact"
     policy: Literal["every_step", "on_change"] = "every_step"
-    hysteresis_m: NonNegative = 0.0
+    hysteresis_m: NonNegative = 0.0  # m: a new optimum must shorten the total (sum), root-sum-square (sum_squared) or longest (bottleneck) distance by more
     lookahead_s: Positive = 1.0
     transition: Literal["direct", "safe"] = "direct"
 
