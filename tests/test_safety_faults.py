@@ -10,7 +10,7 @@ from swarmshape.cli import main
 from swarmshape.faults import LeaderLink
 from swarmshape.formations import circle_formation, lines_formation
 from swarmshape.io import write_summary
-from swarmshape.safety import SafetyLimits, SafetyMonitor
+from swarmshape.safety import PDIST_MAX_DRONES, SafetyLimits, SafetyMonitor
 from swarmshape.scenario import resolve_scenario
 from swarmshape.simulation import SimulationError, _check_finite, simulate
 from swarmshape.transitions import plan_safe_transition, reactive_separation
@@ -37,20 +37,43 @@ def test_monitor_finds_hand_made_near_miss_with_time_pair_and_place():
     assert not report["passed"]
 
 
-def test_monitor_kd_tree_path_agrees_with_pdist():
+def test_monitor_kd_tree_path_agrees_with_all_pairs(monkeypatch):
+    import swarmshape.safety as safety
+
     rng = np.random.default_rng(0)
-    position = rng.uniform(0, 100, (60, 3))
-    small, large = SafetyMonitor(60, SafetyLimits(4.0)), SafetyMonitor(60, SafetyLimits(4.0))
-    small.update(0.0, position, np.zeros((60, 3)), np.zeros((60, 3)))
-    active = np.ones(60, dtype=bool)
-    active[0] = False  # forces the k-d tree path
-    position_no0 = position.copy()
-    position_no0[0] = 1e6
-    small2 = SafetyMonitor(60, SafetyLimits(4.0))
-    small2.update(0.0, position_no0, np.zeros((60, 3)), np.zeros((60, 3)))
-    large.update(0.0, position, np.zeros((60, 3)), np.zeros((60, 3)), active)
-    assert large.min_separation_m == pytest.approx(small2.min_separation_m)
-    assert set(large.pairs) == set(small2.pairs)
+    n = PDIST_MAX_DRONES + 100  # above the switch-over: the k-d tree branch
+    position = rng.uniform(0, 300, (n, 3))
+    position[7] = position[8] + [0.5, 0.0, 0.0]  # at least one close pair for certain
+    active = np.ones(n, dtype=bool)
+    active[3] = False
+    tree_calls = []
+    real_tree = safety.cKDTree
+    monkeypatch.setattr(safety, "cKDTree", lambda points: tree_calls.append(len(points)) or real_tree(points))
+    large = SafetyMonitor(n, SafetyLimits(4.0))
+    large.update(0.0, position, np.zeros((n, 3)), np.zeros((n, 3)), active)
+    assert tree_calls == [n - 1]  # the k-d tree path ran, on the active drones only
+    monkeypatch.setattr(safety, "PDIST_MAX_DRONES", 10 * n)  # same input through the all-pairs kernel
+    small = SafetyMonitor(n, SafetyLimits(4.0))
+    small.update(0.0, position, np.zeros((n, 3)), np.zeros((n, 3)), active)
+    assert tree_calls == [n - 1]
+    assert large.min_separation_m == pytest.approx(small.min_separation_m)
+    assert large.closest_pair == small.closest_pair == (7, 8)
+    assert set(large.pairs) == set(small.pairs) and len(large.pairs) >= 1
+    assert all(3 not in pair for pair in large.pairs)
+    for key, record in large.pairs.items():
+        assert record["min_distance_m"] == pytest.approx(small.pairs[key]["min_distance_m"])
+
+
+@pytest.mark.parametrize("n", [4, PDIST_MAX_DRONES + 10])
+def test_monitor_fails_separation_for_a_non_finite_position(n):
+    position = np.arange(3.0 * n).reshape(n, 3) * 100.0
+    position[2] = [np.nan, 0.0, 0.0]
+    monitor = SafetyMonitor(n, SafetyLimits(5.0))
+    monitor.update(1.5, position, np.zeros((n, 3)), np.zeros((n, 3)))
+    report = monitor.report()
+    assert report["checks"]["separation"] is False and not report["passed"]
+    assert report["non_finite_position"] == {"at_s": 1.5, "drones": [2]}
+    assert math.isfinite(report["min_separation_m"])  # the others are still measured
 
 
 @pytest.mark.parametrize("seed", range(25))
@@ -118,13 +141,31 @@ def test_leader_loss_promotes_closest_follower_and_recovers():
     assert np.linalg.norm(result.position[-1, new] - planned) < 5.0
 
 
-def test_zero_delay_reproduces_undelayed_run_and_delay_costs_accuracy():
-    base = simulate(resolve_scenario("exp1", SHORT))
+class _DirectLink:
+    """No link layer at all: the followers know the leader's true state at once."""
+
+    def __init__(self, *args):
+        self.state = None
+
+    def send(self, t, position, velocity, accel):
+        self.state = (position, velocity, accel)
+
+    def estimate(self, t):
+        return (*self.state, 0.0)
+
+
+def test_zero_delay_reproduces_the_run_without_link_layer_and_delay_costs_accuracy(monkeypatch):
+    import swarmshape.simulation as simulation
+
     zero = simulate(resolve_scenario("exp1", SHORT + ["link.delay_s=0.0", "link.loss_probability=0.0"]))
-    np.testing.assert_array_equal(base.position, zero.position)
+    with monkeypatch.context() as patch:
+        patch.setattr(simulation, "LeaderLink", _DirectLink)
+        bypassed = simulate(resolve_scenario("exp1", SHORT))
+    np.testing.assert_array_equal(bypassed.position, zero.position)
+    np.testing.assert_array_equal(bypassed.slot_of, zero.slot_of)
     delayed = simulate(resolve_scenario("exp1", SHORT + ["link.delay_s=0.3", "link.loss_probability=0.2"]))
     error = lambda r: r.summary()["formation_error_after_assembly"]["mean_m"]  # noqa: E731
-    assert error(delayed) > error(base)
+    assert error(delayed) > error(zero)
 
 
 def test_link_extrapolates_last_heard_packet():
@@ -132,7 +173,8 @@ def test_link_extrapolates_last_heard_packet():
     link = LeaderLink(0.2, 0.0, rng, [0, 0, 0], [10, 0, 0], [0, 0, 0])
     link.send(1.0, np.array([10.0, 0, 0]), np.array([10.0, 0, 0]), np.zeros(3))
     position, *_ , age = link.estimate(1.1)  # not arrived yet: extrapolate the t = 0 state
-    np.testing.assert_allclose(position, [11.0, 0, 0]) and age == pytest.approx(1.1)
+    np.testing.assert_allclose(position, [11.0, 0, 0])
+    assert age == pytest.approx(1.1)
     position, *_ , age = link.estimate(1.25)
     np.testing.assert_allclose(position, [12.5, 0, 0])
     assert age == pytest.approx(0.25)
@@ -217,3 +259,35 @@ def test_loss_with_slot_priorities_keeps_the_inner_slots_filled():
     # 21 followers left for 24 slots: exactly the 21 most important (first) slots are held
     assert sorted(last[followers].tolist()) == list(range(followers.size))
     assert result.summary()["faults"][0]["recovery_s"] is not None
+
+
+def _inject_nan(monkeypatch, drone, at_s):
+    """Make drone ``drone``'s position NaN in the state that the integrator returns for ``at_s``."""
+    import swarmshape.simulation as simulation
+
+    real_step = simulation.step
+
+    def step(state, *args, **kwargs):
+        new = real_step(state, *args, **kwargs)
+        if abs(new.t - at_s) < 1e-9:
+            new.position[drone] = np.nan
+        return new
+
+    monkeypatch.setattr(simulation, "step", step)
+
+
+def test_non_finite_state_between_recordings_stops_with_the_true_drone_and_a_partial_result(monkeypatch, tmp_path,
+                                                                                          capsys):
+    # t = 0.35 s is a control step but not a recording step (record every 0.1 s)
+    _inject_nan(monkeypatch, drone=7, at_s=0.35)
+    scenario = resolve_scenario("exp1", SHORT)
+    with pytest.raises(SimulationError, match=r"drone 7 became non-finite at t = 0.350 s") as info:
+        simulate(scenario)
+    partial = info.value.partial
+    assert partial is not None and not partial.completed
+    assert partial.time[-1] == pytest.approx(0.3) and np.isfinite(partial.position).all()
+    out = tmp_path / "run"
+    assert main(["run", "exp1", "--quiet", "--no-figures", "--out", str(out)] + [x for o in SHORT for x in ("--set", o)]) == 1
+    assert "drone 7 became non-finite" in capsys.readouterr().err
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["completed"] is False and "drone 7" in summary["stop_reason"]

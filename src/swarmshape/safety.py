@@ -1,7 +1,8 @@
 """Safety monitor: closest approach, close pairs, speed, acceleration and altitude limits.
 
 :class:`SafetyMonitor` is updated once per integration step with the whole swarm's ``(N, 3)``
-arrays. Distances come from a compiled all-pairs loop for small swarms and from a k-d tree
+arrays. A drone with a non-finite position fails the separation check (it is reported with the
+first time it happened) and is left out of the distances, which NaN would otherwise hide. Distances come from a compiled all-pairs loop for small swarms and from a k-d tree
 (``scipy.spatial.cKDTree``) above ``PDIST_MAX_DRONES``; nothing loops over drones in Python
 except over the (rare) pairs that are actually closer than the safety distance.
 """
@@ -81,6 +82,7 @@ class SafetyMonitor:
         self.min_separation_m, self.min_separation_at_s = math.inf, math.nan
         self.closest_pair = (-1, -1)
         self.pairs: dict[tuple[int, int], dict] = {}
+        self.non_finite: dict | None = None  # first step with a non-finite position: time and drones
         self.worst = {"speed": (0.0, math.nan, -1), "accel": (0.0, math.nan, -1),
                       "low": (math.inf, math.nan, -1), "high": (-math.inf, math.nan, -1)}
 
@@ -91,6 +93,11 @@ class SafetyMonitor:
         else:
             ids = np.nonzero(active)[0]
             position, velocity, accel = position[ids], velocity[ids], accel[ids]
+        finite = np.isfinite(position).all(axis=1)
+        if not finite.all():  # a drone whose position is unknown cannot be shown to be apart
+            if self.non_finite is None:
+                self.non_finite = {"at_s": t, "drones": ids[~finite].tolist()}
+            ids, position, velocity, accel = ids[finite], position[finite], velocity[finite], accel[finite]
         if ids.size >= 2:
             self._separation(t, position, ids)
         self._extreme("speed", t, np.sqrt(np.einsum("ij,ij->i", velocity, velocity)), ids, np.argmax)
@@ -139,7 +146,7 @@ class SafetyMonitor:
         """The ``safety`` section of ``summary.json``: figures, and pass/fail per limit."""
         limits = self.limits
         speed, accel, low, high = (self.worst[k] for k in ("speed", "accel", "low", "high"))
-        checks = {"separation": self.min_separation_m >= limits.distance_m}
+        checks = {"separation": self.min_separation_m >= limits.distance_m and self.non_finite is None}
         if limits.max_speed_mps is not None:
             checks["speed"] = speed[0] <= limits.max_speed_mps * (1 + 1e-9)
         if limits.max_accel_mps2 is not None:
@@ -156,6 +163,7 @@ class SafetyMonitor:
             "min_separation_m": self.min_separation_m,
             "min_separation_at_s": self.min_separation_at_s,
             "closest_pair": list(self.closest_pair),
+            "non_finite_position": self.non_finite,
             "close_pairs": len(self.pairs),
             "closest_pairs": closest[:20],
             "max_speed": {"value_mps": speed[0], "at_s": speed[1], "drone": speed[2]},

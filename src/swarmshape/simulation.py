@@ -267,6 +267,7 @@ def simulate(scenario: Scenario, *, progress=None) -> SimResult:
             if run.leader_kinematic:
                 p_leader, v_leader, a_leader = run.plan.state(t)
                 run.state.position[0], run.state.velocity[0] = p_leader, v_leader
+            _check_finite(run.state.position, run.state.velocity, t)  # every step, before any solve sees it
             if k % control_every == 0:
                 run.control(t)
                 if run.leader_kinematic:
@@ -277,7 +278,6 @@ def simulate(scenario: Scenario, *, progress=None) -> SimResult:
                 path_length += np.linalg.norm(position - previous_position, axis=1)
             previous_position = position.copy()
             if k % record_every == 0:
-                _check_finite(position, velocity, t)
                 history.record(t, position, velocity, run.accel,
                                thrust_vector(run.accel, run.vehicle.mass_kg, s.vehicle.gravity_compensation),
                                run.assigner.slot_of, run.slot_now, run.alive, run.leader,
@@ -299,6 +299,7 @@ def simulate(scenario: Scenario, *, progress=None) -> SimResult:
 
 
 def _check_finite(position, velocity, t):
+    """Raise :class:`SimulationError` naming the first drone (its swarm index) with a non-finite state."""
     finite = np.isfinite(position).all(axis=1) & np.isfinite(velocity).all(axis=1)
     if not finite.all():
         raise SimulationError(f"state of drone {int(np.argmin(finite))} became non-finite at t = {t:.3f} s")
