@@ -48,10 +48,13 @@ def test_same_seed_identical_summary_and_trajectories(tmp_path):
     assert (c / "trajectories.csv").read_bytes() != (tmp_path / "a" / "trajectories.csv").read_bytes()
 
 
-def test_cli_end_to_end_writes_contract(tmp_path):
+def test_cli_end_to_end_writes_contract_with_the_librarys_numbers(tmp_path):
+    from swarmshape.io import _finite, _plain
+    from swarmshape.scenario import resolve_scenario
+
     out = tmp_path / "run"
     command = [sys.executable, "-m", "swarmshape.cli", "run", "exp1", "--out", str(out), "--quiet"] + \
-              [x for s in SHORT + ["tolerance_m=50.0"] for x in ("--set", s)]
+              [x for s in SHORT for x in ("--set", s)]
     done = subprocess.run(command, capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr
     summary = json.loads((out / "summary.json").read_text())
@@ -60,14 +63,49 @@ def test_cli_end_to_end_writes_contract(tmp_path):
                 "reassignments", "assignment_solve_ms", "total_path_length_m", "max_path_length_m",
                 "max_thrust_n", "wall_time_s"]:
         assert key in summary
+    # the same scenario through the library: every figure agrees to the last digit
+    library = simulate(resolve_scenario("exp1", SHORT))
+    expected = json.loads(json.dumps(_finite(library.summary()), default=_plain))
+    for timing in ("wall_time_s", "assignment_solve_ms"):
+        summary.pop(timing), expected.pop(timing)
+    assert summary == expected
+    saved = np.load(out / "trajectories.npz")
+    np.testing.assert_array_equal(saved["position_m"], library.position)
+    np.testing.assert_array_equal(saved["slot_of"], library.slot_of)
     assert summary["n_drones"] == 12 and summary["phases"][0]["formation"] == "v"
     assert set(summary["tracked_follower"]) == {"id", "initial_error_m", "convergence_s"}
     header = (out / "trajectories.csv").read_text().splitlines()[0]
     assert header == "time_s,drone,x_m,y_m,z_m,vx_mps,vy_mps,vz_mps,slot"
-    assert len((out / "trajectories.csv").read_text().splitlines()) == 1 + 11 * 12
+    rows = np.loadtxt(out / "trajectories.csv", delimiter=",", skiprows=1)
+    assert rows.shape == (11 * 12, 9)
+    np.testing.assert_allclose(rows[:, 2:5], library.position.reshape(-1, 3), atol=5e-4)  # %.3f
     for png in ("trajectories_xy.png", "trajectories_xz.png", "tracking_error.png"):
         assert (out / png).read_bytes()[:4] == b"\x89PNG"
     assert "min separation" in done.stdout
+
+
+def test_drone_loss_scenario_loses_and_recovers():
+    # exp3 as shipped up to shortly after its second loss (t = 35 s): 120 drones, both faults happen
+    scenario = load_scenario(ROOT / "scenarios" / "exp3-drone-loss.toml", ["duration_s=40.0"])
+    result = simulate(scenario)
+    summary = result.summary()
+    assert [f["at_s"] for f in summary["faults"]] == pytest.approx([25.0, 35.0])
+    assert [len(f["lost"]) for f in summary["faults"]] == [10, 5]
+    assert all(f["recovery_s"] is not None and 0 < f["recovery_s"] < 5.0 for f in summary["faults"])
+    assert result.alive[-1].sum() == 120 - 15 and not result.alive[-1, [1, 2, 3, 17]].any()
+    followers = np.nonzero(result.alive[-1])[0][1:]
+    assert sorted(result.slot_of[-1, followers].tolist()) == list(range(104))  # formation re-made for 104
+
+
+def test_leader_failover_scenario_promotes_and_recovers():
+    scenario = load_scenario(ROOT / "scenarios" / "exp4-leader-failover.toml", ["duration_s=35.0"])
+    result = simulate(scenario)
+    faults = result.summary()["faults"]
+    assert faults[0]["leader_lost"] and faults[0]["at_s"] == pytest.approx(25.0)
+    assert faults[1]["new_leader"] >= 1 and faults[1]["at_s"] == pytest.approx(25.5)
+    assert faults[0]["recovery_s"] is not None and 0.5 <= faults[0]["recovery_s"] < 10.0
+    assert (result.leader_id[result.time > 25.6] == faults[1]["new_leader"]).all()
+    assert not result.alive[-1, 0]
 
 
 BAD = [
