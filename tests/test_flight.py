@@ -126,3 +126,39 @@ def test_non_finite_or_bad_state_names_the_drone(call, message):
     velocity = np.zeros((3, 3))
     with pytest.raises(ValueError, match=message):
         call(position, velocity)
+
+
+def test_every_run_drives_the_actuator_chain(tmp_path, capsys):
+    import json
+
+    from swarmshape.actuators import QuadrotorParams
+    from swarmshape.cli import main
+    from swarmshape.scenario import resolve_scenario
+    from swarmshape.simulation import simulate
+
+    short = ["duration_s=2.0", "swarm.n_drones=12"]
+    result = simulate(resolve_scenario("exp1", short))
+    params = QuadrotorParams()
+    for frame in (0, 7, result.time.size - 1):
+        force = result.accel[frame] * 5.0 + [0.0, 0.0, 5.0 * GRAVITY_MPS2]  # m (a + g)
+        thrust, _, _ = attitude_from_thrust(force, 0.0)
+        omega, _ = rotor_speeds(thrust, params)
+        np.testing.assert_allclose(result.rotor_speed_max[frame], omega.max(axis=1), rtol=1e-12)
+    actuators = result.summary()["actuators"]
+    assert actuators["max_rotor_speed_radps"] >= np.nanmax(result.rotor_speed_max) > 0
+    assert actuators["saturated_fraction"] == 0.0 and actuators["drone_steps"] == 12 * 41
+    # the tilt of m (a + g) from vertical, seen at the recorded frames, is a lower bound of the run's maximum
+    force = result.accel * 5.0 + [0.0, 0.0, 5.0 * GRAVITY_MPS2]
+    tilt = np.degrees(np.arccos(force[..., 2] / np.linalg.norm(force, axis=2)))
+    assert tilt.max() - 1e-9 <= actuators["max_tilt_deg"] <= 180.0
+    # a weaker rotor saturates: reported in summary.json and by `swarmshape check`
+    out = tmp_path / "weak"
+    main(["run", "exp1", "--quiet", "--no-figures", "--out", str(out), "--set", "vehicle.max_rotor_speed_radps=700.0"]
+         + [x for o in short for x in ("--set", o)])
+    summary = json.loads((out / "summary.json").read_text())
+    assert 0 < summary["actuators"]["saturated_fraction"] <= 1
+    assert summary["actuators"]["max_rotor_speed_radps"] == 700.0
+    capsys.readouterr()
+    main(["check", str(out)])
+    report = capsys.readouterr().out
+    assert "max rotor speed   700 rad/s of 700" in report and "saturated" in report and "max tilt" in report

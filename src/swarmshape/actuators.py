@@ -13,7 +13,8 @@ import numpy as np
 
 GRAVITY_MPS2 = 9.80665
 
-__all__ = ["GRAVITY_MPS2", "QuadrotorParams", "thrust_vector", "attitude_from_thrust", "rotor_speeds"]
+__all__ = ["GRAVITY_MPS2", "QuadrotorParams", "thrust_vector", "attitude_from_thrust", "rotor_speeds",
+           "actuator_commands", "ActuatorLog"]
 
 
 @dataclass(frozen=True)
@@ -75,3 +76,66 @@ def rotor_speeds(thrust_n: np.ndarray, params: QuadrotorParams, torque_nm: np.nd
     omega = np.sqrt(np.clip(omega_squared, 0.0, None))
     saturated |= (omega > params.max_rotor_speed_radps).any(axis=1)
     return np.minimum(omega, params.max_rotor_speed_radps), saturated
+
+
+def actuator_commands(accel: np.ndarray, mass_kg: float, yaw_rad, params: QuadrotorParams):
+    """The whole chain for commanded accelerations ``accel`` (N, 3), m/s^2, world frame.
+
+    A real multirotor holds itself up, so the thrust is always ``m (a + g ẑ)`` here, whatever
+    the point-mass model's ``gravity_compensation`` says about the recorded thrust. Returns rotor
+    speeds (N, 4) rad/s (capped at the limit), a (N,) saturation flag (a rotor would need a
+    negative ω² or more than ``max_rotor_speed_radps``) and the tilt of the thrust axis from
+    vertical (N,), rad.
+    """
+    force = thrust_vector(accel, mass_kg, gravity_compensation=True)
+    thrust, roll, pitch = attitude_from_thrust(force, yaw_rad)
+    omega, saturated = rotor_speeds(thrust, params)
+    tilt = np.arccos(np.clip(np.cos(roll) * np.cos(pitch), -1.0, 1.0))
+    return omega, saturated, tilt
+
+
+class ActuatorLog:
+    """Running actuator figures of a run, updated at every control step for the flying drones.
+
+    ``rotor_speed_max`` (N,) holds each drone's fastest rotor for the current command (rad/s,
+    NaN for drones not flying): what the history records. A tilt above 90° means the command
+    asks for more downward acceleration than gravity gives, which a multirotor can only fly
+    inverted.
+    """
+
+    def __init__(self, n: int, mass_kg: float, params: QuadrotorParams):
+        self.mass_kg, self.params = mass_kg, params
+        self.rotor_speed_max = np.full(n, np.nan)
+        self.drone_steps = 0
+        self.saturated_steps = 0
+        self.fastest = (0.0, float("nan"), -1)  # rad/s, s, drone
+        self.steepest = (0.0, float("nan"), -1)  # rad, s, drone
+
+    def update(self, t: float, accel: np.ndarray, yaw_rad: float, flying: np.ndarray):
+        ids = np.nonzero(flying)[0]
+        self.rotor_speed_max[:] = np.nan
+        if ids.size == 0:
+            return
+        omega, saturated, tilt = actuator_commands(accel[ids], self.mass_kg, yaw_rad, self.params)
+        fastest = omega.max(axis=1)
+        self.rotor_speed_max[ids] = fastest
+        self.drone_steps += ids.size
+        self.saturated_steps += int(saturated.sum())
+        k = int(np.argmax(fastest))
+        if fastest[k] > self.fastest[0]:
+            self.fastest = (float(fastest[k]), t, int(ids[k]))
+        k = int(np.argmax(tilt))
+        if tilt[k] > self.steepest[0]:
+            self.steepest = (float(tilt[k]), t, int(ids[k]))
+
+    def report(self) -> dict:
+        """The ``actuators`` section of ``summary.json``."""
+        return {
+            "max_rotor_speed_radps": self.fastest[0], "max_rotor_speed_at_s": self.fastest[1],
+            "max_rotor_speed_drone": self.fastest[2],
+            "rotor_speed_limit_radps": self.params.max_rotor_speed_radps,
+            "saturated_fraction": self.saturated_steps / self.drone_steps if self.drone_steps else 0.0,
+            "saturated_drone_steps": self.saturated_steps, "drone_steps": self.drone_steps,
+            "max_tilt_deg": float(np.degrees(self.steepest[0])), "max_tilt_at_s": self.steepest[1],
+            "max_tilt_drone": self.steepest[2],
+        }

@@ -50,6 +50,10 @@ def _summary_table(summary: dict) -> str:
                                      f"max {summary['assignment_solve_ms']['max']:.3f} ms"))
     rows.append(("path length", f"total {summary['total_path_length_m']:.0f} m, max {summary['max_path_length_m']:.0f} m"))
     rows.append(("max thrust", f"{summary['max_thrust_n']:.0f} N"))
+    actuators = summary["actuators"]
+    rows.append(("rotors", f"max {actuators['max_rotor_speed_radps']:.0f} rad/s, saturated "
+                           f"{100 * actuators['saturated_fraction']:.2f} % of drone-steps, "
+                           f"max tilt {actuators['max_tilt_deg']:.1f} deg"))
     rows.append(("wall time", f"{summary['wall_time_s']:.2f} s for {summary['duration_s']:g} s simulated"))
     width = max(len(k) for k, _ in rows)
     return "\n".join(f"  {k:<{width}}  {v}" for k, v in rows)

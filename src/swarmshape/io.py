@@ -61,7 +61,7 @@ def write_trajectories(result, out_dir: Path) -> tuple[Path, Path]:
                   slot_position_m=result.slot_position, formation_index=result.formation_index,
                   formation_names=np.array(result.formation_names), slot_changes=result.slot_changes,
                   close_pairs=result.close_pairs, path_length_m=result.path_length_m,
-                  leader_id=result.leader_id, alive=result.alive)
+                  leader_id=result.leader_id, alive=result.alive, rotor_speed_max_radps=result.rotor_speed_max)
     npz = write_atomic(out_dir / "trajectories.npz", lambda h: np.savez_compressed(h, **arrays))
     n_frames, n_drones = result.slot_of.shape
     table = np.column_stack([

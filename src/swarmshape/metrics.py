@@ -135,6 +135,7 @@ def summarize(result) -> dict:
                                 "max": float(solve_ms.max()) if solve_ms.size else 0.0},
         "total_path_length_m": float(result.path_length_m[1:].sum()),
         "max_path_length_m": float(result.path_length_m[1:].max()),
+        "actuators": result.actuators,
         "max_thrust_n": float(np.linalg.norm(result.thrust, axis=2).max()) if result.time.size else 0.0,
         "max_speed_mps": float(safety["max_speed"]["value_mps"]),
         "wall_time_s": round(float(result.wall_time_s), 3),

@@ -42,6 +42,19 @@ def format_safety(summary: dict) -> str:
         where = ", ".join(f"{x:.1f}" for x in pair["where_m"])
         lines.append(f"  drones {pair['drones'][0]:>4} & {pair['drones'][1]:<4} {pair['min_distance_m']:7.2f} m "
                      f"at t = {pair['min_at_s']:7.2f} s (first under at {pair['first_at_s']:.2f} s) near ({where}) m")
+    if safety.get("non_finite_position"):
+        bad = safety["non_finite_position"]
+        lines.append(f"non-finite position: drones {bad['drones']} at t = {bad['at_s']:.2f} s (separation fails)")
+    actuators = summary.get("actuators")
+    if actuators:
+        lines += ["", "actuators (X-quadrotor, thrust m(a + g)):",
+                  f"  max rotor speed   {actuators['max_rotor_speed_radps']:.0f} rad/s of "
+                  f"{actuators['rotor_speed_limit_radps']:.0f} (drone {actuators['max_rotor_speed_drone']} at "
+                  f"t = {actuators['max_rotor_speed_at_s']:.2f} s)",
+                  f"  saturated         {100 * actuators['saturated_fraction']:.2f} % of drone-steps "
+                  f"({actuators['saturated_drone_steps']} of {actuators['drone_steps']})",
+                  f"  max tilt          {actuators['max_tilt_deg']:.1f} deg (drone {actuators['max_tilt_drone']} at "
+                  f"t = {actuators['max_tilt_at_s']:.2f} s)"]
     for fault in summary.get("faults", []):
         what = f"lost {fault['lost']}" if fault["lost"] else f"drone {fault['new_leader']} promoted to leader"
         lines.append(f"fault at {fault['at_s']:.2f} s: {what}; recovered after {_fmt(fault['recovery_s'], 's')}")

@@ -32,6 +32,8 @@ class SimResult:
     safety : dict — the safety monitor's report (checked every dt step)
     close_pairs : (P, 2) int — distinct pairs that came closer than ``safety_distance_m``
     path_length_m : (N,) — m, distance flown by each drone
+    rotor_speed_max : (T, N) — rad/s, each drone's fastest rotor for the command held then (NaN: not flying)
+    actuators : dict — the actuator chain's figures (max rotor speed, saturation, tilt)
     completed : bool — False for a run stopped early (``stop_reason`` says why)
     """
 
@@ -56,6 +58,8 @@ class SimResult:
     safety: dict
     close_pairs: np.ndarray
     path_length_m: np.ndarray
+    rotor_speed_max: np.ndarray
+    actuators: dict
     wall_time_s: float = 0.0
     completed: bool = True
     stop_reason: str | None = None
@@ -89,6 +93,7 @@ class History:
 
     def __init__(self, n_records: int, n: int):
         self.arrays = {k: np.empty((n_records, n, 3)) for k in ("position", "velocity", "accel", "thrust", "slot_position")}
+        self.rotor_speed_max = np.empty((n_records, n))
         self.slot_of = np.empty((n_records, n), dtype=np.int64)
         self.alive = np.empty((n_records, n), dtype=bool)
         self.time = np.empty(n_records)
@@ -96,8 +101,10 @@ class History:
         self.formation = np.empty(n_records, dtype=np.int64)
         self.count = 0
 
-    def record(self, t, position, velocity, accel, thrust, slot_of, slot_position, alive, leader, formation):
+    def record(self, t, position, velocity, accel, thrust, slot_of, slot_position, alive, leader, formation,
+               rotor_speed_max):
         r = self.count
+        self.rotor_speed_max[r] = rotor_speed_max
         self.time[r], self.leader_id[r], self.formation[r] = t, leader, formation
         for key, value in (("position", position), ("velocity", velocity), ("accel", accel),
                            ("thrust", thrust), ("slot_position", slot_position)):
@@ -108,4 +115,4 @@ class History:
     def trimmed(self):
         c = self.count
         return ({k: v[:c] for k, v in self.arrays.items()}, self.slot_of[:c], self.alive[:c], self.time[:c],
-                self.leader_id[:c], self.formation[:c])
+                self.leader_id[:c], self.formation[:c], self.rotor_speed_max[:c])

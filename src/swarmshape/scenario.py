@@ -55,6 +55,11 @@ class VehicleConfig(_Model):
     max_accel_mps2: Positive = 100.0
     max_speed_mps: Positive = 400.0
     gravity_compensation: bool = True
+    # the X-quadrotor behind the point mass (swarmshape.actuators.QuadrotorParams)
+    thrust_coefficient: Positive = 2.0e-4  # N s^2: rotor thrust k_f ω^2
+    drag_coefficient: Positive = 3.0e-6  # N m s^2: rotor yaw torque k_m ω^2
+    arm_length_m: Positive = 0.25
+    max_rotor_speed_radps: Positive = 1500.0
 
 
 class LeaderConfig(_Model):

@@ -4,7 +4,8 @@ Per integration step ``dt_s``: the leader's state comes from its plan; every con
 ``control_period_s`` (a multiple of ``dt_s``) faults are applied, the followers' estimate of the
 leader is updated over the link, the slot targets ``p_L + v_L·Δt + R·d_j`` are computed,
 followers are (re)assigned with Kuhn–Munkres, and the control law gives accelerations that are
-held until the next control step (zero-order hold); the point masses are integrated exactly for
+held until the next control step (zero-order hold) and run through the actuator chain
+(thrust, attitude, X-quadrotor rotor speeds, :class:`~swarmshape.actuators.ActuatorLog`); the point masses are integrated exactly for
 that constant acceleration plus any wind. Drone 0 starts as the leader.
 
 Failover rule: when the leader is lost, the followers fly on the last leader state they heard for
@@ -19,7 +20,7 @@ import math
 import time
 import numpy as np
 
-from .actuators import GRAVITY_MPS2, thrust_vector
+from .actuators import GRAVITY_MPS2, ActuatorLog, QuadrotorParams, thrust_vector
 from .assignment import assign
 from .assigner import Assigner
 from .control import BrakingGains, VehicleParams, braking_law, paper_law
@@ -96,6 +97,9 @@ class _Run:
         self.monitor = SafetyMonitor(n, SafetyLimits(s.safety_distance_m, s.safety.max_speed_mps, s.safety.max_accel_mps2,
                                                       s.safety.min_altitude_m, s.safety.max_altitude_m))
         self.accel = np.zeros((n, 3))
+        rotors = QuadrotorParams(s.vehicle.thrust_coefficient, s.vehicle.drag_coefficient, s.vehicle.arm_length_m,
+                                 s.vehicle.max_rotor_speed_radps)
+        self.actuators = ActuatorLog(n, s.vehicle.mass_kg, rotors)
         self.slot_now = np.full((n, 3), np.nan)
         self.phases, self.faults, self.transitions = [], [], []
         self.phase_key, self.yaw, self.transition = None, 0.0, None
@@ -272,6 +276,7 @@ def simulate(scenario: Scenario, *, progress=None) -> SimResult:
                 run.control(t)
                 if run.leader_kinematic:
                     run.accel[0] = a_leader
+                run.actuators.update(t, run.accel, run.yaw, run.alive)
             position, velocity = run.state.position, run.state.velocity
             run.monitor.update(t, position, velocity, run.accel, None if run.alive.all() else run.alive)
             if previous_position is not None:
@@ -281,7 +286,7 @@ def simulate(scenario: Scenario, *, progress=None) -> SimResult:
                 history.record(t, position, velocity, run.accel,
                                thrust_vector(run.accel, run.vehicle.mass_kg, s.vehicle.gravity_compensation),
                                run.assigner.slot_of, run.slot_now, run.alive, run.leader,
-                               run.names.index(run.phase_key[0]))
+                               run.names.index(run.phase_key[0]), run.actuators.rotor_speed_max)
             if progress is not None and k % report_every == 0:
                 progress(t, s.duration_s)
             if k == n_steps:
@@ -306,7 +311,7 @@ def _check_finite(position, velocity, t):
 
 
 def _result(run, history, path_length, wall_start, error):
-    arrays, slot_of, alive, times, leader_id, formation = history.trimmed()
+    arrays, slot_of, alive, times, leader_id, formation, rotor_speed_max = history.trimmed()
     return SimResult(
         scenario=run.s, leader_plan=run.plan, time=times, position=arrays["position"], velocity=arrays["velocity"],
         accel=arrays["accel"], thrust=arrays["thrust"], slot_of=slot_of, slot_position=arrays["slot_position"],
@@ -314,6 +319,7 @@ def _result(run, history, path_length, wall_start, error):
         faults=run.faults, transitions=run.transitions, slot_changes=run.assigner.changes_array(),
         assignment_solve_s=np.array(run.assigner.solve_seconds), safety=run.monitor.report(),
         close_pairs=run.monitor.close_pairs(), path_length_m=path_length,
+        rotor_speed_max=rotor_speed_max, actuators=run.actuators.report(),
         wall_time_s=time.perf_counter() - wall_start, completed=error is None,
         stop_reason=None if error is None else str(error),
     )
