@@ -13,7 +13,11 @@ from swarmshape.io import write_summary
 from swarmshape.safety import PDIST_MAX_DRONES, SafetyLimits, SafetyMonitor
 from swarmshape.scenario import resolve_scenario
 from swarmshape.simulation import SimulationError, _check_finite, simulate
-from swarmshape.transitions import plan_safe_transition, reactive_separation
+from swarmshape.reactive import reactive_separation
+from scipy.spatial.distance import pdist
+
+from swarmshape.assignment import assign
+from swarmshape.transitions import leader_clearance, plan_safe_transition
 
 SHORT = ["swarm.n_drones=25", "duration_s=30.0", "swarm.initial_spread_m=60.0"]
 
@@ -229,14 +233,70 @@ def test_safe_transition_capt_valid_case_and_check_command(tmp_path, capsys):
     assert main(["check", str(tmp_path / "nothing")]) == 2
 
 
-def test_safe_transition_through_the_leader_is_flagged_and_kept_apart_reactively(tmp_path):
+def test_safe_transition_through_the_leader_detours_and_keeps_everyone_apart():
     scenario = resolve_scenario("exp2", ["swarm.n_drones=40", "duration_s=35.0", "assignment.transition='safe'"])
     result = simulate(scenario)
     summary = result.summary()
     switch = [t for t in summary["transitions"] if t["at_s"] == 20.0][0]
-    # circle around the leader -> lines behind it: front followers' straight paths cross the leader
-    assert not switch["capt_precondition"] and switch["min_leader_clearance_m"] < scenario.safety_distance_m
-    assert summary["safety"]["checks"]["separation"]  # the reactive layer kept everyone apart
+    # circle around the leader -> lines behind it: the front followers' straight paths cross the
+    # leader, so the plan lifts the swarm clear of it first; the proof then holds
+    assert switch["route"] in ("lift", "expand-lift") and switch["legs"] >= 3
+    assert switch["capt_precondition"] and switch["min_leader_clearance_m"] >= scenario.safety_distance_m
+    assert summary["safety"]["checks"]["separation"] and summary["close_pairs"] == 0
+    assert summary["phases"][-1]["assembled_s"] is not None
+
+
+def _closest_on_references(plan, samples_per_leg=300):
+    """Smallest distance between two drones, or a drone and the leader (origin), on the plan's references."""
+    closest = math.inf
+    times = [plan.start_s]
+    for duration in plan.leg_durations_s:
+        times.append(times[-1] + duration)
+    for a, b in zip(times, times[1:]):
+        for t in np.linspace(a, b, samples_per_leg):
+            points = np.vstack([plan.reference(t)[0], np.zeros((1, 3))])
+            closest = min(closest, float(pdist(points).min()))
+    return closest
+
+
+def _through_the_leader(rng, n, safety):
+    """A circle around the leader to lines behind it: straight paths would cross the leader."""
+    need = 2 * math.sqrt(2) * safety / 2
+    starts = circle_formation(n, layers=int(rng.integers(1, 3)), radius_m=rng.uniform(3, 6) * need,
+                              layer_spacing_m=need * rng.uniform(1.0, 2.0), radius_step_m=need * 2).offsets
+    starts = starts * max(1.0, need / pdist(np.vstack([starts, np.zeros((1, 3))])).min())
+    goals = lines_formation(n, spacing_m=need * rng.uniform(1.0, 2.0), line_spacing_m=need * rng.uniform(1.0, 2.0)).offsets
+    return starts, goals
+
+
+@pytest.mark.parametrize("seed", range(12))
+def test_safe_plan_keeps_the_safety_distance_from_each_other_and_the_leader(seed):
+    rng = np.random.default_rng(100 + seed)
+    safety = 5.0
+    n = int(rng.integers(6, 50))
+    starts, goals = _through_the_leader(rng, n, safety)
+    assert leader_clearance(starts, goals[assign(starts, goals, objective="sum_squared").slot_of]) < safety
+    plan = plan_safe_transition(0.0, starts, goals, safety, max_accel_mps2=50.0)
+    assert plan.precondition_holds and plan.route != "direct"
+    assert _closest_on_references(plan) >= safety - 1e-9
+    np.testing.assert_allclose(plan.goal_offsets, goals[plan.slot_of])
+    accel = max(np.linalg.norm(plan.reference(t)[2], axis=1).max() for t in np.linspace(0, plan.duration_s, 200))
+    assert accel <= 0.5 * 50.0 + 1e-9
+
+
+def test_spares_park_above_the_formation_inside_the_proof():
+    rng = np.random.default_rng(7)
+    safety = 5.0
+    starts, goals = _through_the_leader(rng, 30, safety)
+    slots = goals[:22]  # 30 followers, 22 slots: 8 spares
+    plan = plan_safe_transition(0.0, starts, slots, safety, max_accel_mps2=50.0)
+    spares = plan.slot_of < 0
+    assert spares.sum() == 8 and sorted(plan.slot_of[~spares].tolist()) == list(range(22))
+    parked = plan.goal_offsets[spares]
+    assert (parked[:, 2] >= slots[:, 2].max() + 1.1 * np.sqrt(2) * safety - 1e-9).all()  # above every slot
+    assert pdist(parked).min() >= 1.1 * np.sqrt(2) * safety - 1e-9
+    assert not np.isin(plan.goal_offsets[spares], slots).all(axis=1).any()  # nobody flies to a slot it does not hold
+    assert plan.precondition_holds and _closest_on_references(plan) >= safety - 1e-9
 
 
 def test_random_losses_follow_the_seed():

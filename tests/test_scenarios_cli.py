@@ -157,11 +157,39 @@ def test_csv_formation(tmp_path):
                              SHORT + ["formations.v.shape='csv'", f"formations.v.path='{csv}'"])
     result = simulate(scenario)
     assert result.slot_of[-1, 1:].max() == 10
-    short = tmp_path / "short.csv"
-    short.write_text("0,0,1\n")
-    with pytest.raises(ScenarioError, match="1 slots for 11 followers"):
+    empty = tmp_path / "empty.csv"
+    empty.write_text("x,y,z\n")
+    with pytest.raises(ScenarioError, match="formations.v.path"):
         simulate(load_scenario(ROOT / "scenarios" / "exp1-v-formation.toml",
-                               SHORT + ["formations.v.shape='csv'", f"formations.v.path='{short}'"]))
+                               SHORT + ["formations.v.shape='csv'", f"formations.v.path='{empty}'"]))
+
+
+def _spare_scenario(tmp_path, extra):
+    """41 drones, a 30-slot CSV grid trailing the leader (6 m apart): 10 spares."""
+    csv = tmp_path / "grid.csv"
+    csv.write_text("x,y,z\n" + "\n".join(f"{-10.0 - 8.0 * (k // 6)},{8.0 * (k % 6) - 20.0},0" for k in range(30)))
+    return load_scenario(ROOT / "scenarios" / "exp1-v-formation.toml", [
+        "swarm.n_drones=41", "duration_s=30.0", "swarm.initial_spread_m=40.0", "formations.v.shape='csv'",
+        f"formations.v.path='{csv}'"] + extra)
+
+
+@pytest.mark.parametrize("transition", ["direct", "safe"])
+def test_spare_drones_hold_and_fill_the_hole_after_a_loss(tmp_path, transition):
+    scenario = _spare_scenario(tmp_path, [f"assignment.transition='{transition}'",
+                                          "faults.losses=[{at_s=20.0, lose=[3, 4, 5]}]"])
+    result = simulate(scenario)
+    before, after = int(np.searchsorted(result.time, 19.9)), result.time.size - 1
+    for frame, spares in ((before, 10), (after, 7)):
+        held = result.slot_of[frame, 1:][result.alive[frame, 1:]]
+        assert (held >= 0).sum() == 30 and sorted(held[held >= 0].tolist()) == list(range(30))
+        assert (held < 0).sum() == spares
+    summary = result.summary()
+    assert summary["faults"][0]["recovery_s"] is not None  # every slot filled again within tolerance
+    if transition == "safe":
+        assert all(t["capt_precondition"] for t in summary["transitions"][1:])
+        parked = result.slot_of[before, 1:] < 0
+        assert (result.position[before, 1:][parked, 2] > result.position[before, 0, 2] + 5.0).all()  # above
+        assert summary["close_pairs"] == 0
 
 
 @pytest.mark.parametrize("overrides,expect_changes", [

@@ -22,7 +22,7 @@ class SimResult:
     position, velocity, accel : (T, N, 3) — m, m/s, m/s^2, world frame (accel: the command)
     thrust : (T, N, 3) — N, world frame (includes m·g along z with gravity compensation)
     slot_of : (T, N) int — follower's slot in the active formation; -1 for leader, lost, spare
-    slot_position : (T, N, 3) — m, world: the assigned slot *now* (NaN without a slot)
+    slot_position : (T, N, 3) — m, world: the assigned slot *now*, a spare's parking place (NaN: none)
     leader_id : (T,) int — the drone leading (-1 while leaderless);  alive : (T, N) bool
     formation_index : (T,) int — index into ``formation_names`` of the active formation
     phases : list of (formation name, start_s) — a new phase at each formation change or fault

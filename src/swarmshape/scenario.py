@@ -314,7 +314,10 @@ def make_formation(config: FormationConfig, n_slots: int, name: str = "formation
     """Build the :class:`~swarmshape.formations.Formation` a config describes, with ``n_slots`` slots.
 
     A ``csv`` formation reads its offsets (m, formation frame; columns x, y, z; ``#`` comments and
-    one header line allowed) and must hold at least ``n_slots`` slots.
+    one header line allowed) and keeps all of them whatever ``n_slots`` is: with more slots than
+    followers the first rows are filled first, with fewer the extra followers are spares (no slot;
+    they hold their place in the leader's frame, or park above the formation in safe mode, and
+    take a slot when a drone is lost).
     """
     from . import formations as f
 
@@ -331,10 +334,7 @@ def make_formation(config: FormationConfig, n_slots: int, name: str = "formation
         return f.grid_formation(n_slots, columns=config.columns, spacing_m=config.spacing_m)
     if config.shape == "sphere":
         return f.sphere_formation(n_slots, radius_m=config.radius_m)
-    offsets = _read_offsets_csv(config.path, f"formations.{name}.path")
-    if offsets.shape[0] < n_slots:
-        raise ScenarioError([f"formations.{name}.path: {offsets.shape[0]} slots for {n_slots} followers"])
-    return f.custom_formation(offsets, name=name)
+    return f.custom_formation(_read_offsets_csv(config.path, f"formations.{name}.path"), name=name)
 
 
 def _read_offsets_csv(path: str, field: str):

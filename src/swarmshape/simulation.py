@@ -8,6 +8,12 @@ held until the next control step (zero-order hold) and run through the actuator 
 (thrust, attitude, X-quadrotor rotor speeds, :class:`~swarmshape.actuators.ActuatorLog`); the point masses are integrated exactly for
 that constant acceleration plus any wind. Drone 0 starts as the leader.
 
+Spares: when a formation has fewer slots than there are followers (a CSV), parking places
+``1.1 · 2√2 R`` apart above the formation (:func:`~swarmshape.transitions.parking_offsets`) are added
+as extra targets, so every follower always has a place, the spares hold theirs clear of the
+formation, and a loss is a new (square) problem in which the holes are filled. Recorded
+``slot_of`` is -1 for a spare; its ``slot_position`` is its parking place.
+
 Failover rule: when the leader is lost, the followers fly on the last leader state they heard for
 ``faults.failover_delay_s``; then the alive follower closest to the lost leader's last position is
 promoted. It takes over the leader's guidance by tracking the leader's planned trajectory with the
@@ -26,12 +32,13 @@ from .assigner import Assigner
 from .control import BrakingGains, VehicleParams, braking_law, paper_law
 from .dynamics import SwarmState, step
 from .faults import LeaderLink, Wind, promote_follower, random_losses
-from .formations import heading_yaw, slot_positions, yaw_rotation
+from .formations import custom_formation, heading_yaw, slot_positions, yaw_rotation
 from .leader import LeaderPlan, plan_leader
 from .results import History, SimResult, SimulationError
 from .safety import SafetyLimits, SafetyMonitor
 from .scenario import Scenario, make_formation
-from .transitions import plan_safe_transition, reactive_separation
+from .reactive import reactive_separation
+from .transitions import PARKING_SPACING, parking_offsets, plan_safe_transition
 
 __all__ = ["SimResult", "SimulationError", "simulate", "plan_for"]
 
@@ -86,6 +93,7 @@ class _Run:
         self.gains = BrakingGains(s.control.position_gain_per_s, s.control.velocity_gain_per_s, s.control.braking_fraction)
         self.names = list(s.formations)
         self._formations = {}
+        self.n_slots = 0  # slots of the active formation; indices from here on are parking places for spares
         position, velocity = _initial_state(s, self.plan, self.rng)
         self.state = SwarmState(0.0, position, velocity)
         p0, v0, a0 = self.plan.state(0.0)
@@ -102,15 +110,30 @@ class _Run:
         self.actuators = ActuatorLog(n, s.vehicle.mass_kg, rotors)
         self.slot_now = np.full((n, 3), np.nan)
         self.phases, self.faults, self.transitions = [], [], []
-        self.phase_key, self.yaw, self.transition = None, 0.0, None
+        self.phase_key, self.yaw, self.transition, self.transition_key = None, 0.0, None, None
         self.guarded = False  # reactive layer on until a transition that failed CAPT's precondition settles
         self.pending_losses = sorted(s.faults.losses, key=lambda e: e.at_s)
         self.events = sorted(s.events, key=lambda e: e.at_s)
 
-    def formation(self, name, count):
-        if (name, count) not in self._formations:
-            self._formations[(name, count)] = make_formation(self.s.formations[name], count, name)
-        return self._formations[(name, count)]
+    def formation(self, name, count, n_followers):
+        """The formation for ``count`` slots, with parking places for spares when it has fewer
+        slots than ``n_followers``: indices from ``self.n_slots`` on are parking places."""
+        cache_key = (name, count, n_followers)
+        if cache_key not in self._formations:
+            formation = make_formation(self.s.formations[name], count, name)
+            n_slots = formation.offsets.shape[0]
+            if n_followers > n_slots:
+                parking = parking_offsets(formation.offsets, n_followers - n_slots,
+                                          PARKING_SPACING * math.sqrt(2) * self.s.safety_distance_m)
+                formation = custom_formation(np.vstack([formation.offsets, parking]), name=name)
+            self._formations[cache_key] = (formation, n_slots)
+        formation, self.n_slots = self._formations[cache_key]
+        return formation
+
+    def slots_held(self) -> np.ndarray:
+        """(N,) each drone's slot of the formation, -1 for the leader, lost drones and spares."""
+        slot_of = self.assigner.slot_of
+        return np.where(slot_of < self.n_slots, slot_of, -1)
 
     def followers(self) -> np.ndarray:
         mask = self.alive.copy()
@@ -165,17 +188,19 @@ class _Run:
         key = (name, self.leader, tuple(followers.tolist()))
         if key != self.phase_key:
             self.phases.append((name, t))
-        formation_changed = self.phase_key is None or key[0] != self.phase_key[0]
         self.phase_key = key
         keep_slots = s.faults.on_loss == "priority"
-        formation = self.formation(name, s.n_followers if keep_slots else followers.size)
+        formation = self.formation(name, s.n_followers if keep_slots else followers.size, followers.size)
         self.yaw = _yaw(s, name, v_leader, self.yaw)
         measured = self.state.position[followers]
         if s.link.position_noise_m > 0:
             measured = measured + s.link.position_noise_m * self.link_rng.standard_normal(measured.shape)
         velocity = self.state.velocity[followers]
         rotation = yaw_rotation(self.yaw)
-        if s.assignment.transition == "safe" and formation_changed:
+        # safe mode plans a transition for every new problem: a formation change, and a loss or a
+        # failover (so a spare flies into the hole, or the survivors close up, inside the proof)
+        if s.assignment.transition == "safe" and key != self.transition_key:
+            self.transition_key = key
             offsets = (measured - p_leader) @ rotation
             room = s.vehicle.max_speed_mps - float(np.linalg.norm(v_leader))
             self.transition = plan_safe_transition(t, offsets, formation.offsets, s.safety_distance_m,
@@ -285,7 +310,7 @@ def simulate(scenario: Scenario, *, progress=None) -> SimResult:
             if k % record_every == 0:
                 history.record(t, position, velocity, run.accel,
                                thrust_vector(run.accel, run.vehicle.mass_kg, s.vehicle.gravity_compensation),
-                               run.assigner.slot_of, run.slot_now, run.alive, run.leader,
+                               run.slots_held(), run.slot_now, run.alive, run.leader,
                                run.names.index(run.phase_key[0]), run.actuators.rotor_speed_max)
             if progress is not None and k % report_every == 0:
                 progress(t, s.duration_s)
