@@ -34,8 +34,9 @@ with the sign flipped for minimisation).
 Ties
 ----
 Among equally good choices the solver keeps drones where they are: column reduction gives a
-column to its diagonal row when that row ties for the column minimum, and the shortest-path phase
-prefers a free column among columns at the same distance (as scipy's solver does). On a constant
+column to its diagonal row when that row ties for the column minimum, and a shortest-path search
+prefers a free column among those tied for its start row's smallest reduced cost (as scipy's
+solver does; only there, so the inner loop stays branch-light). On a constant
 matrix this returns the identity, as scipy does (its ``test_constant_cost_matrix``); on other
 ties the optimum found may still differ from scipy's, with the same total.
 
@@ -208,7 +209,7 @@ def _shortest_augmenting_path(cost, v, col_of_row, row_of_col, start_row, slack,
                 slack[j] = reduced
                 parent[j] = i
                 s = reduced
-            if s < delta or (s == delta and delta < np.inf and row_of_col[j] < 0 <= row_of_col[j_min]):
+            if s < delta:
                 delta = s
                 j_min = j
     # Label adjustment (the paper's Step 6), applied once: every tree column's label drops by
