@@ -1,15 +1,15 @@
 """Collision-safe transitions: close pairs in the default mode vs the safe (CAPT) mode.
 
-Run:  python benchmarks/bench_safety.py [--cases 1000] [--seed 0]
+Run:  python benchmarks/bench_safety.py [--cases 1000] [--seed 0] [--jobs 2]
 
 Each case: N followers (20..200) in a random start formation, switched at t = 1 s to a random
 target formation; both formations trail the leader (lines, grid) or surround it (circle, sphere)
 at random spacings scaled so that every two slots are at least 2√2·R apart (R = safety
 distance / 2 = 2.5 m). The leader flies straight and level at 50 m/s. Two runs per case, same
 seed: the default mode (total-distance assignment, braking law straight to the slot) and the safe
-mode (squared-distance assignment, every follower on a straight line in the leader's frame under
-one shared time profile; where CAPT's precondition fails — a path through the leader — the
-reactive separation layer is switched on). Counted: cases with a pair closer than the safety
+mode (squared-distance assignment, CAPT legs in the leader's frame under one shared time profile
+per leg, with a lift or expand-and-lift detour where a straight path would pass the leader; only
+where no plan meets the proof's conditions is the reactive separation layer switched on). Counted: cases with a pair closer than the safety
 distance, distinct close pairs, and the cost of safety: makespan (time until every follower is
 within tolerance) and total path length, safe / default.
 """
@@ -19,6 +19,8 @@ from __future__ import annotations
 import argparse
 import math
 import time
+from collections import Counter
+from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
 from scipy.spatial.distance import pdist
@@ -71,16 +73,22 @@ def scenario(n, start, target, transition, seed):
     })
 
 
-def run_case(rng, seed):
+def draw_case(rng):
     n = int(rng.integers(20, 201))
-    start, target = random_formation(n, rng), random_formation(n, rng)
+    return n, random_formation(n, rng), random_formation(n, rng)
+
+
+def run_case(case):
+    n, start, target, seed = case
     out = {}
     for mode in ("direct", "safe"):
         result = simulate(scenario(n, start, target, mode, seed))
         summary = result.summary()
         phase = summary["phases"][-1]
+        switch = [t for t in summary["transitions"] if t["at_s"] == 1.0]
         out[mode] = (summary["close_pairs"], summary["min_separation_m"], phase["assembled_s"],
-                     summary["total_path_length_m"], [t["capt_precondition"] for t in summary["transitions"]])
+                     summary["total_path_length_m"], [t["capt_precondition"] for t in summary["transitions"]],
+                     switch[0]["route"] if switch else None)
     return n, out
 
 
@@ -88,27 +96,38 @@ def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--cases", type=int, default=1000)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--jobs", type=int, default=2, help="worker processes (the cases are independent)")
     args = parser.parse_args(argv)
     rng = np.random.default_rng(args.seed)
+    cases = [(*draw_case(rng), args.seed + k) for k in range(args.cases)]  # drawn in order: same cases for any --jobs
     rows, start = [], time.perf_counter()
-    for case in range(args.cases):
-        rows.append(run_case(rng, args.seed + case))
-        if (case + 1) % 50 == 0:
-            print(f"  {case + 1} cases, {time.perf_counter() - start:.0f} s", flush=True)
+    with ProcessPoolExecutor(args.jobs) as pool:
+        for row in pool.map(run_case, cases, chunksize=4):
+            rows.append(row)
+            if len(rows) % 50 == 0:
+                print(f"  {len(rows)} cases, {time.perf_counter() - start:.0f} s", flush=True)
     for mode in ("direct", "safe"):
         pairs = np.array([r[1][mode][0] for r in rows])
         closest = np.array([r[1][mode][1] for r in rows])
         print(f"{mode:<7} cases with a pair < {SAFETY_M:g} m: {np.count_nonzero(pairs)}/{len(rows)}, "
               f"close pairs in all {pairs.sum()}, closest approach {closest.min():.2f} m")
-    capt_ok = [r for r in rows if all(r[1]["safe"][4])]
-    print(f"safe mode: CAPT precondition held (paths clear of the leader) in {len(capt_ok)}/{len(rows)} cases; "
-          f"close pairs in those: {sum(r[1]['safe'][0] for r in capt_ok)}")
+    routes = Counter(r[1]["safe"][5] for r in rows)
+    print("safe mode routes of the switch: " + ", ".join(f"{k} {v}" for k, v in sorted(routes.items())))
+    proven = [r for r in rows if all(r[1]["safe"][4])]
+    print(f"safe mode: every plan met the proof's conditions in {len(proven)}/{len(rows)} cases; "
+          f"close pairs in those: {sum(r[1]['safe'][0] for r in proven)}; in the others: "
+          f"{sum(r[1]['safe'][0] for r in rows if r not in proven)}")
     both = [r for r in rows if r[1]["direct"][2] is not None and r[1]["safe"][2] is not None]
     makespan = np.array([r[1]["safe"][2] / max(r[1]["direct"][2], 1e-9) for r in both])
     length = np.array([r[1]["safe"][3] / r[1]["direct"][3] for r in rows])
     print(f"cost of safety (safe / default): makespan median {np.median(makespan):.2f}x "
           f"(p90 {np.percentile(makespan, 90):.2f}x, {len(both)} cases where both settled), "
           f"path length median {np.median(length):.3f}x (p90 {np.percentile(length, 90):.3f}x)")
+    for route in sorted(routes):
+        chosen = np.array([r[1]["safe"][2] / max(r[1]["direct"][2], 1e-9) for r in both if r[1]["safe"][5] == route])
+        if chosen.size:
+            print(f"  makespan, {route}: median {np.median(chosen):.2f}x (p90 {np.percentile(chosen, 90):.2f}x, "
+                  f"{chosen.size} cases)")
     never = [m for m in ("direct", "safe") if any(r[1][m][2] is None for r in rows)]
     for mode in never:
         print(f"{mode}: {sum(r[1][mode][2] is None for r in rows)} cases did not settle within 39 s")
