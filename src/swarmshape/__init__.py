@@ -8,6 +8,7 @@ from .assignment import (
     cost_matrix,
     linear_sum_assignment,
     verify,
+    verify_points,
 )
 
 __version__ = "0.1.0"
@@ -20,5 +21,6 @@ __all__ = [
     "cost_matrix",
     "linear_sum_assignment",
     "verify",
+    "verify_points",
     "__version__",
 ]

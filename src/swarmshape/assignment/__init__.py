@@ -9,11 +9,17 @@ assign
     slot priorities and warm starts; returns an :class:`Assignment` with dual potentials.
 verify
     Certifies an :class:`Assignment`'s optimality from its duals in O(N·M).
+verify_points
+    The same certificate over all pairs from the coordinates, without the N×M matrix.
+
+From ``SPARSE_MIN_DRONES`` drones on, square ``sum`` / ``sum_squared`` problems are solved on a
+sparse candidate graph and certified over all pairs (:mod:`.scale`), so 16,000 drones need no
+16,000 × 16,000 matrix.
 cost_matrix
     The cost matrix an objective minimises.
 """
 
-from .api import Assignment, assign, verify
+from .api import SPARSE_MIN_DRONES, Assignment, assign, verify, verify_points
 from .costs import PAPER_EPSILON_M, Objective, Transform, cost_matrix
 from .lsa import linear_sum_assignment
 
@@ -21,9 +27,11 @@ __all__ = [
     "Assignment",
     "Objective",
     "PAPER_EPSILON_M",
+    "SPARSE_MIN_DRONES",
     "Transform",
     "assign",
     "cost_matrix",
     "linear_sum_assignment",
     "verify",
+    "verify_points",
 ]

@@ -10,8 +10,14 @@ from . import km
 from .bottleneck import bottleneck_threshold, has_matching_below
 from .costs import Objective, Transform, cost_matrix, paper_weights
 from .lsa import solve_oriented
+from .scale import all_pairs_violations, solve_geometric
 
-__all__ = ["Assignment", "assign", "verify", "validate_points"]
+__all__ = ["Assignment", "assign", "verify", "verify_points", "validate_points", "SPARSE_MIN_DRONES"]
+
+#: From this many drones on (square problems, objectives sum and sum_squared, no forbidden pairs
+#: or priorities) ``assign`` solves on a sparse candidate graph with an all-pairs certificate
+#: instead of the dense matrix: measured crossover, see ``benchmarks/bench_scale.py``.
+SPARSE_MIN_DRONES = 1000
 
 
 @dataclass(frozen=True, eq=False)
@@ -37,6 +43,8 @@ class Assignment:
     n_reaugmented : int
         Rows the solver had to augment: all of them for a cold solve, only the pairs that stopped
         being tight for a warm start.
+    method : str
+        ``"dense"`` (the N×M matrix) or ``"sparse"`` (candidate graph + all-pairs certificate).
     """
 
     slot_of: np.ndarray
@@ -50,6 +58,7 @@ class Assignment:
     n_reaugmented: int
     #: Slot labels of the matrix the solver actually saw (see ``_centred_squared``), for warm starts.
     solver_slot_duals: np.ndarray | None = field(default=None, repr=False)
+    method: str = "dense"
 
     @property
     def n_drones(self) -> int:
@@ -187,8 +196,11 @@ def assign(positions, slots, *, objective: Objective | str = Objective.SUM,
             raise ValueError(f"forbidden: expected a bool array of shape ({n}, {m}), got "
                              f"{forbidden.dtype} {forbidden.shape}")
     priority = _validate_priority(slot_priority, m)
-    cost, base, distances, shifts = _solver_cost(positions, slots, objective, transform, forbidden)
     warm = _usable_warm_start(warm_start, n, m, objective, transform, priority)
+    if (n == m and n >= SPARSE_MIN_DRONES and forbidden is None and priority is None
+            and transform is Transform.EXACT and objective is not Objective.BOTTLENECK):
+        return _sparse_assign(positions, slots, objective, warm)
+    cost, base, distances, shifts = _solver_cost(positions, slots, objective, transform, forbidden)
     try:
         if priority is not None and n < m:
             slot_of, drone_duals, slot_duals = _priority_solve(cost, priority), None, None
@@ -207,6 +219,18 @@ def assign(positions, slots, *, objective: Objective | str = Objective.SUM,
         drone_duals, slot_duals = drone_duals + shifts[0], slot_duals + shifts[1]
     return _result(slot_of, base, distances, objective, transform, drone_duals, slot_duals, n_reaugmented,
                    solver_slot_duals)
+
+
+def _sparse_assign(positions, slots, objective, warm):
+    previous = None if warm is None else (warm.slot_of, warm.solver_slot_duals)
+    slot_of, drone_duals, slot_duals, solver_duals, stats = solve_geometric(positions, slots, objective, previous)
+    gap = slots[slot_of] - positions
+    moved = np.sqrt(np.einsum("ij,ij->i", gap, gap))
+    cost = float(moved.sum() if objective is Objective.SUM else np.dot(moved, moved))
+    return Assignment(slot_of=slot_of.astype(np.int64), cost=cost, objective=objective, transform=Transform.EXACT,
+                      drone_duals=drone_duals, slot_duals=slot_duals, total_distance_m=float(moved.sum()),
+                      max_distance_m=float(moved.max()), n_reaugmented=int(stats["augmented"]),
+                      solver_slot_duals=solver_duals, method="sparse")
 
 
 def _validate_priority(slot_priority, m):
@@ -313,6 +337,59 @@ def verify(cost, assignment: Assignment, *, rtol: float = 1e-9) -> bool:
     if reduced.min() < -scale:
         return False
     if np.abs(reduced[assigned, slots_used]).max() > scale:
+        return False
+    if n < m:
+        empty = np.ones(m, dtype=bool)
+        empty[slots_used] = False
+        return bool(np.all(np.abs(v[empty]) <= scale) and np.all(v <= scale))
+    if n > m:
+        spare = slot_of < 0
+        return bool(np.all(np.abs(u[spare]) <= scale) and np.all(u <= scale))
+    return True
+
+
+def verify_points(positions, slots, assignment: Assignment, *, rtol: float = 1e-9) -> bool:
+    """:func:`verify` over *all* pairs without the N×M matrix: O(N·M) time, O(N + M) memory.
+
+    For ``sum`` and ``sum_squared`` results (dense or sparse, square or not) it checks the same
+    conditions as :func:`verify` — a valid matching, dual feasibility ``C_ij - u_i - v_j >= -tol``
+    for every pair (a compiled loop over all slots per drone, computing ``C_ij`` from the
+    coordinates), equality on matched pairs and the rectangular sign conditions. Other objectives
+    and transforms build the matrix and call :func:`verify`.
+
+    Parameters
+    ----------
+    positions : (N, 3) array_like — m;  slots : (M, 3) array_like — m
+    assignment : Assignment
+    rtol : float — tolerance relative to the largest matched cost (at least 1)
+    """
+    positions = validate_points(positions, "positions", "drone")
+    slots = validate_points(slots, "slots", "slot")
+    if assignment.objective is Objective.BOTTLENECK or assignment.transform is Transform.PAPER:
+        return verify(cost_matrix(positions, slots, assignment.objective), assignment, rtol=rtol)
+    if assignment.drone_duals is None or assignment.slot_duals is None:
+        raise ValueError("assignment: has no duals (made with slot_priority), cannot be certified")
+    n, m = positions.shape[0], slots.shape[0]
+    slot_of = np.asarray(assignment.slot_of)
+    u, v = assignment.drone_duals, assignment.slot_duals
+    if slot_of.shape != (n,) or u.shape != (n,) or v.shape != (m,) or slot_of.dtype.kind not in "iu":
+        return False
+    if slot_of.size and (slot_of.min() < -1 or slot_of.max() >= m):
+        return False
+    assigned = np.nonzero(slot_of >= 0)[0]
+    slots_used = slot_of[assigned]
+    if assigned.size != min(n, m) or np.unique(slots_used).size != slots_used.size:
+        return False
+    squared = assignment.objective is Objective.SUM_SQUARED
+    origin = slots.mean(axis=0)  # a common translation changes no cost and keeps the numbers small
+    gap = positions[assigned] - slots[slots_used]
+    matched = np.einsum("ij,ij->i", gap, gap)
+    matched = matched if squared else np.sqrt(matched)
+    scale = rtol * max(1.0, float(np.abs(matched).max(initial=0.0)), float(np.abs(u).max()), float(np.abs(v).max()))
+    if np.abs(matched - u[assigned] - v[slots_used]).max(initial=0.0) > scale:
+        return False
+    worst, _ = all_pairs_violations(positions - origin, slots - origin, u, v, squared, scale, keep=1)
+    if worst.min() < -scale:
         return False
     if n < m:
         empty = np.ones(m, dtype=bool)

@@ -1,0 +1,379 @@
+"""Exact assignment at show scale: no N×M matrix, a candidate graph, a certificate over all pairs.
+
+``solve_geometric(positions, slots, objective)`` for square problems (N drones, N slots),
+objectives ``sum`` (distance) and ``sum_squared``:
+
+1. **Candidates** (O(N log N), k-d trees): each drone's ``k`` nearest slots and each slot's ``k``
+   nearest drones, both in the raw positions and after centring and scaling both sets to the same
+   RMS radius (for ``sum_squared`` the optimal matching does not change under either, and for a
+   formation far from the swarm the raw nearest neighbours all crowd onto its near side); the
+   pairs of equal rank when both sets are sorted along x, along y and along z (three perfect
+   matchings, so the graph always has one); and a warm start's previous pairs.
+2. **Solve** on those edges with the sparse Kuhn–Munkres (:mod:`.sparse_km`), warm-started
+   from the previous duals when given.
+3. **Certify over all pairs, without the matrix**: the duals must satisfy
+   ``C_ij - u_i - v_j >= -tol`` for *every* pair. For ``sum_squared`` the most violated pairs of
+   each drone are a nearest-neighbour query in 4-D: with ``W_j = |s̃_j|² + v_j`` (centred
+   coordinates) slot ``j`` is lifted to ``(s̃_j, sqrt(max W - W_j))``, and
+   ``min_j (C_ij - v_j) = min_j |p̂_i - ŝ_j|² - max W - |p̃_i|²``. For ``sum`` a row is cleared
+   by the bound ``ρ_i - u_i - max v >= -tol`` (``ρ_i``: distance to its ``k``-th nearest slot,
+   a lower bound for every slot outside its candidates); the remaining rows are checked exactly
+   against every slot in a compiled loop (O(M) memory).
+4. Violated pairs join the graph and the solve repeats (warm) until none is left: then the
+   matching is optimal over the complete graph, by LP duality.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit, prange
+from scipy.spatial import cKDTree
+
+from .costs import Objective
+from .sparse_km import sparse_solve
+
+__all__ = ["solve_geometric", "all_pairs_violations", "centred_terms", "CANDIDATES_PER_POINT"]
+
+CANDIDATES_PER_POINT = 8
+WARM_CANDIDATES = 4
+VIOLATORS_PER_ROW = 8
+MAX_ROUNDS = 50
+MULTISCALE_MIN = 2000  # from this size on, a coarse solve on every 8th point gives the start
+COARSE_FACTOR = 8
+NEIGHBOUR_PARTNERS = 8
+
+
+def centred_terms(positions, slots):
+    """Row and column terms of ``|p_i - s_j|² = K_ij + r_i + q_j`` with ``K_ij = -2 p̃_i·s̃_j``.
+
+    Same formulas as the dense path (``api._centred_squared``), without forming ``K``.
+    Returns ``p̃, s̃, r, q``.
+    """
+    p_mean, s_mean = positions.mean(axis=0), slots.mean(axis=0)
+    p_c, s_c, offset = positions - p_mean, slots - s_mean, p_mean - s_mean
+    row = np.einsum("ij,ij->i", p_c, p_c) + 2.0 * p_c @ offset + offset @ offset
+    col = np.einsum("ij,ij->i", s_c, s_c) - 2.0 * s_c @ offset
+    return p_c, s_c, row, col
+
+
+def _normalised(points):
+    centred = points - points.mean(axis=0)
+    radius = np.sqrt(np.einsum("ij,ij->i", centred, centred).mean())
+    return centred / max(radius, 1e-12)
+
+
+def _knn_pairs(drones, slots, k):
+    k = min(k, slots.shape[0])
+    slot_tree, drone_tree = cKDTree(slots), cKDTree(drones)
+    distance, near_slot = slot_tree.query(drones, k=k, workers=-1)
+    _, near_drone = drone_tree.query(slots, k=k, workers=-1)
+    n = drones.shape[0]
+    rows = np.concatenate([np.repeat(np.arange(n), k), near_drone.reshape(-1)])
+    cols = np.concatenate([near_slot.reshape(-1), np.repeat(np.arange(slots.shape[0]), k)])
+    return rows, cols, distance.reshape(n, k)[:, -1]
+
+
+RANK_DIRECTIONS = 3
+
+
+def _rank_pairs(drones, slots):
+    """Pairs of equal rank along each of ``RANK_DIRECTIONS`` fixed directions (the axes first)."""
+    directions = np.eye(3)
+    if RANK_DIRECTIONS > 3:
+        k = np.arange(RANK_DIRECTIONS - 3)
+        z = 1 - 2 * (k + 0.5) / k.size
+        angle = k * np.pi * (3 - np.sqrt(5))
+        ring = np.sqrt(1 - z * z)
+        directions = np.vstack([directions, np.column_stack([ring * np.cos(angle), ring * np.sin(angle), z])])
+    rows = np.argsort(drones @ directions.T, axis=0, kind="stable").T.reshape(-1)
+    cols = np.argsort(slots @ directions.T, axis=0, kind="stable").T.reshape(-1)
+    return rows, cols
+
+
+def _neighbour_partner_pairs(drone_near, slot_near, col_of_row):
+    """Edges ``(i, σ(i'))`` for each drone ``i'`` near ``i`` and ``(σ⁻¹(j'), j)`` for each slot
+    ``j'`` near ``j``: the optimal map moves neighbours to neighbours, so these hold most swaps."""
+    n = col_of_row.size
+    row_of_col = np.empty(n, dtype=np.int64)
+    row_of_col[col_of_row] = np.arange(n)
+    k = drone_near.shape[1]
+    rows = np.concatenate([np.repeat(np.arange(n), k), row_of_col[slot_near].reshape(-1)])
+    cols = np.concatenate([col_of_row[drone_near].reshape(-1), np.repeat(np.arange(n), k)])
+    return rows, cols
+
+
+def _edge_costs(objective, rows, cols, positions, slots, p_c, s_c):
+    if objective is Objective.SUM_SQUARED:
+        return -2.0 * np.einsum("ij,ij->i", p_c[rows], s_c[cols])
+    gap = positions[rows] - slots[cols]
+    return np.sqrt(np.einsum("ij,ij->i", gap, gap))
+
+
+@njit(cache=True, parallel=True)
+def _violations_kernel(positions, slots, u, v, squared, tol, rows, keep):
+    """For each row in ``rows``: its smallest reduced cost and up to ``keep`` violating slots."""
+    count = rows.size
+    worst = np.empty(count)
+    found = np.full((count, keep), -1, dtype=np.int64)
+    for k in prange(count):
+        i = rows[k]
+        best_values = np.full(keep, np.inf)
+        best_slots = np.full(keep, -1, dtype=np.int64)
+        smallest = np.inf
+        px, py, pz = positions[i, 0], positions[i, 1], positions[i, 2]
+        for j in range(slots.shape[0]):
+            dx = px - slots[j, 0]
+            dy = py - slots[j, 1]
+            dz = pz - slots[j, 2]
+            c = dx * dx + dy * dy + dz * dz
+            if not squared:
+                c = np.sqrt(c)
+            reduced = c - u[i] - v[j]
+            if reduced < smallest:
+                smallest = reduced
+            if reduced < -tol and reduced < best_values[keep - 1]:
+                q = keep - 1
+                while q > 0 and best_values[q - 1] > reduced:
+                    best_values[q] = best_values[q - 1]
+                    best_slots[q] = best_slots[q - 1]
+                    q -= 1
+                best_values[q] = reduced
+                best_slots[q] = j
+        worst[k] = smallest
+        for q in range(keep):
+            found[k, q] = best_slots[q]
+    return worst, found
+
+
+@njit(cache=True, parallel=True)
+def _prefix_violations_kernel(positions, slots_by_v, v_by_v, order, u, bound, tol, rows, keep):
+    """Like ``_violations_kernel`` for ``|p - s|``, but a row only scans the slots whose label
+    exceeds ``bound_i - u_i - tol``: slots are sorted by label, largest first, and a slot outside
+    the row's candidates (all at distance >= ``bound_i``) can only violate if ``v_j`` does."""
+    count = rows.size
+    found = np.full((count, keep), -1, dtype=np.int64)
+    for k in prange(count):
+        i = rows[k]
+        best_values = np.full(keep, np.inf)
+        best_slots = np.full(keep, -1, dtype=np.int64)
+        limit = bound[k] - u[i] - tol
+        px, py, pz = positions[i, 0], positions[i, 1], positions[i, 2]
+        for q in range(v_by_v.size):
+            if v_by_v[q] <= limit:
+                break
+            dx = px - slots_by_v[q, 0]
+            dy = py - slots_by_v[q, 1]
+            dz = pz - slots_by_v[q, 2]
+            reduced = np.sqrt(dx * dx + dy * dy + dz * dz) - u[i] - v_by_v[q]
+            if reduced < -tol and reduced < best_values[keep - 1]:
+                r = keep - 1
+                while r > 0 and best_values[r - 1] > reduced:
+                    best_values[r] = best_values[r - 1]
+                    best_slots[r] = best_slots[r - 1]
+                    r -= 1
+                best_values[r] = reduced
+                best_slots[r] = order[q]
+        for r in range(keep):
+            found[k, r] = best_slots[r]
+    return found
+
+
+def _distance_violators(local_p, local_s, u, v, kth, tol, keep):
+    """(rows, cols) of violated pairs for ``sum``: rows cleared by the bound are skipped, the others
+    scan only the slots whose label could make a pair outside their candidates violate."""
+    rows = np.nonzero(kth - u - v.max() < -tol)[0]
+    if rows.size == 0:
+        return rows, rows
+    order = np.argsort(-v, kind="stable")
+    found = _prefix_violations_kernel(np.ascontiguousarray(local_p), np.ascontiguousarray(local_s[order]),
+                                      np.ascontiguousarray(v[order]), order, u, kth[rows], tol, rows, keep)
+    has = found >= 0
+    return np.repeat(rows, has.sum(axis=1)), found[has]
+
+
+def all_pairs_violations(positions, slots, u, v, squared: bool, tol: float, rows=None, keep=VIOLATORS_PER_ROW):
+    """Exact smallest reduced cost ``min_j C_ij - u_i - v_j`` of each row in ``rows`` (default
+    all) over *every* slot, and up to ``keep`` slots per row where it is below ``-tol``.
+
+    ``C_ij = |p_i - s_j|`` or its square. O(N·M) time in a compiled parallel loop, O(N) memory.
+    Pass coordinates translated by a common vector (costs do not change) to keep them small.
+    """
+    rows = np.arange(positions.shape[0]) if rows is None else np.asarray(rows, dtype=np.int64)
+    return _violations_kernel(np.ascontiguousarray(positions, dtype=float), np.ascontiguousarray(slots, dtype=float),
+                              np.asarray(u, float), np.asarray(v, float), bool(squared), float(tol), rows, keep)
+
+
+def _squared_violators(p_c, s_c, u, v, tol, keep):
+    """(rows, cols) of the pairs with ``K_ij - u_i - v_j < -tol`` among each drone's ``keep`` most
+    violated (4-D nearest-neighbour query)."""
+    index, reduced = _lifted_best(p_c, s_c, v, keep)
+    bad = reduced - u[:, None] < -tol
+    return np.nonzero(bad)[0], index[bad]
+
+
+def _unique_sorted(keys):
+    """Sorted distinct values of an int64 array (a sort and a mask: faster than np.unique here)."""
+    keys = np.sort(keys)
+    return keys[np.concatenate(([True], keys[1:] != keys[:-1]))] if keys.size else keys
+
+
+def _not_in(keys, sorted_set):
+    """The distinct ``keys`` that are not in ``sorted_set`` (sorted distinct int64)."""
+    keys = _unique_sorted(keys)
+    at = np.searchsorted(sorted_set, keys)
+    at = np.minimum(at, max(sorted_set.size - 1, 0))
+    return keys[sorted_set[at] != keys] if sorted_set.size else keys
+
+
+def _lifted_best(p_c, s_c, v, keep):
+    """For each drone its ``keep`` slots of smallest ``K_ij - v_j`` (centred squared kernel), by
+    one 4-D nearest-neighbour query; returns (indices (N, keep), their reduced costs + u-free part)."""
+    weight = np.einsum("ij,ij->i", s_c, s_c) + v
+    top = weight.max()
+    lifted = np.column_stack([s_c, np.sqrt(np.maximum(top - weight, 0.0))])
+    query = np.column_stack([p_c, np.zeros(p_c.shape[0])])
+    keep = min(keep, s_c.shape[0])
+    distance, index = cKDTree(lifted).query(query, k=keep, workers=-1)
+    distance, index = distance.reshape(-1, keep), index.reshape(-1, keep)
+    return index, distance**2 - top - np.einsum("ij,ij->i", p_c, p_c)[:, None]
+
+
+def _objective_costs(objective, a, b):
+    gap = a - b
+    squared = np.einsum("ij,ij->i", gap, gap)
+    return squared if objective is Objective.SUM_SQUARED else np.sqrt(squared)
+
+
+def _coarse_start(positions, slots, objective, k):
+    """Initial slot labels and candidate edges from the same problem on a subsample (recursively).
+
+    Every ``COARSE_FACTOR``-th drone and slot (in their order along a fixed oblique direction, so
+    the subsample is spread out) are matched exactly first. A fine slot ``j`` then starts with the
+    label it would have if the coarse drone ``i*`` matched to its nearest coarse slot took it:
+    ``V_j = C(i*, j) - U_i*`` (the coarse potential's tangent, exact at the coarse slots); and each
+    fine drone gets the ``k`` fine slots nearest the coarse partner of its nearest coarse drone as
+    candidates. With labels that already price the regions of the formation, the shortest paths of
+    the fine solve stay short. Returns ``V`` (labels of the objective's own matrix) and edges.
+    """
+    direction = np.array([0.5377, 0.8012, 0.2623])
+    count = positions.shape[0] // COARSE_FACTOR
+    sub_p = np.argsort(positions @ direction, kind="stable")[::COARSE_FACTOR][:count]
+    sub_s = np.argsort(slots @ direction, kind="stable")[::COARSE_FACTOR][:count]
+    col_c, u_c, v_c, _, _ = solve_geometric(positions[sub_p], slots[sub_s], objective, k=k)
+    drone_of_coarse_slot = np.empty(count, dtype=np.int64)
+    drone_of_coarse_slot[col_c] = np.arange(count)
+    _, nearest_coarse_slot = cKDTree(slots[sub_s]).query(slots)
+    owner = drone_of_coarse_slot[nearest_coarse_slot]
+    labels = _objective_costs(objective, positions[sub_p[owner]], slots) - u_c[owner]
+    _, nearest_coarse_drone = cKDTree(positions[sub_p]).query(positions)
+    anchor = sub_s[col_c[nearest_coarse_drone]]
+    _, around = cKDTree(slots).query(slots[anchor], k=min(k, slots.shape[0]))
+    around = around.reshape(positions.shape[0], -1)
+    return labels, np.repeat(np.arange(positions.shape[0]), around.shape[1]), around.reshape(-1)
+
+
+def _cold_pairs(positions, slots, objective, p_c, s_c, col_term, k):
+    """Candidate pairs (sorted keys ``i * N + j``), the start state, and each drone's k-th nearest slot distance."""
+    n = positions.shape[0]
+    rows, cols, kth = _knn_pairs(positions, slots, k)
+    extra_rows, extra_cols, _ = _knn_pairs(_normalised(positions), _normalised(slots), k)
+    rank_rows, rank_cols = _rank_pairs(_normalised(positions), _normalised(slots))
+    parts_r, parts_c = [rows, extra_rows, rank_rows], [cols, extra_cols, rank_cols]
+    state = None
+    if n >= MULTISCALE_MIN:
+        labels, coarse_rows, coarse_cols = _coarse_start(positions, slots, objective, 2 * k)
+        parts_r.append(coarse_rows)
+        parts_c.append(coarse_cols)
+        squared = objective is Objective.SUM_SQUARED
+        state = (np.full(n, -1, dtype=np.int64), labels - col_term if squared else labels)
+        if squared:  # the edges each drone prefers at the coarse prices
+            best, _ = _lifted_best(p_c, s_c, state[1], k)
+            parts_r.append(np.repeat(np.arange(n), best.shape[1]))
+            parts_c.append(best.reshape(-1))
+    return _unique_sorted(np.concatenate(parts_r) * n + np.concatenate(parts_c)), state, kth
+
+
+def _warm_pairs(positions, slots, objective, p_c, s_c, warm):
+    """Warm start: the previous matching (a perfect matching, so the graph is feasible) plus each
+    drone's ``WARM_CANDIDATES`` best slots — at the previous prices (4-D query) for ``sum_squared``,
+    nearest for ``sum`` (which also gives the bound the certificate needs)."""
+    n = positions.shape[0]
+    col_of_row, v = np.asarray(warm[0], np.int64), np.asarray(warm[1], float)
+    matched = col_of_row >= 0
+    rows, cols = [np.nonzero(matched)[0]], [col_of_row[matched]]
+    k = min(WARM_CANDIDATES, n)
+    if objective is Objective.SUM_SQUARED:
+        best, _ = _lifted_best(p_c, s_c, v, k)
+        kth = None
+    else:
+        distance, best = cKDTree(slots).query(positions, k=k, workers=-1)
+        best, kth = best.reshape(n, k), distance.reshape(n, k)[:, -1]
+    rows.append(np.repeat(np.arange(n), k))
+    cols.append(best.reshape(-1))
+    return _unique_sorted(np.concatenate(rows) * n + np.concatenate(cols)), (col_of_row, v), kth
+
+
+def solve_geometric(positions, slots, objective, warm=None, k=CANDIDATES_PER_POINT, rtol=1e-12):
+    """Exact minimum of ``sum_i C[i, σ(i)]`` over all perfect matchings, certified over all pairs.
+
+    Parameters
+    ----------
+    positions, slots : (N, 3) float64 — m, validated, same count
+    objective : Objective.SUM or Objective.SUM_SQUARED
+    warm : (col_of_row, solver_slot_duals), optional — a previous solution of the same form
+    k : int — candidates per point and direction
+
+    Returns
+    -------
+    col_of_row : (N,) int64
+    drone_duals, slot_duals : (N,) — labels of the objective's own matrix (``|p - s|`` or ``|p - s|²``)
+    solver_slot_duals : (N,) — labels of the form solved (the centred kernel for ``sum_squared``), for warm starts
+    stats : dict — rounds, edges, rows augmented, pairs added by the certificate
+    """
+    n = positions.shape[0]
+    squared = objective is Objective.SUM_SQUARED
+    p_c, s_c, row_term, col_term = centred_terms(positions, slots)
+    if warm is None:
+        pairs, state, kth = _cold_pairs(positions, slots, objective, p_c, s_c, col_term, k)
+    else:
+        pairs, state, kth = _warm_pairs(positions, slots, objective, p_c, s_c, warm)
+    stats = {"rounds": 0, "edges": 0, "augmented": 0, "added": 0}
+    origin = slots.mean(axis=0)
+    drone_near = slot_near = None
+    local_p, local_s = positions - origin, slots - origin
+    for _ in range(MAX_ROUNDS):
+        rows, cols = pairs // n, pairs % n
+        costs = _edge_costs(objective, rows, cols, positions, slots, p_c, s_c)
+        solved = sparse_solve(n, rows, cols, costs, warm=state)
+        if solved is None:  # cannot happen: the rank pairs are perfect matchings
+            raise RuntimeError("candidate graph has no perfect matching")
+        col_of_row, v, u, augmented = solved
+        stats["rounds"] += 1
+        stats["edges"] = int(pairs.size)
+        stats["augmented"] += augmented
+        scale = max(1.0, float(np.abs(costs).max()))
+        tol = rtol * scale
+        if squared:
+            bad_rows, bad_cols = _squared_violators(p_c, s_c, u, v, tol, VIOLATORS_PER_ROW)
+        else:
+            bad_rows, bad_cols = _distance_violators(local_p, local_s, u, v, kth, tol, VIOLATORS_PER_ROW)
+        if bad_rows.size == 0:
+            break
+        if NEIGHBOUR_PARTNERS and warm is None:
+            if drone_near is None:
+                kn = min(NEIGHBOUR_PARTNERS + 1, n)
+                drone_near = cKDTree(positions).query(positions, k=kn)[1][:, 1:]
+                slot_near = cKDTree(slots).query(slots, k=kn)[1][:, 1:]
+            more_rows, more_cols = _neighbour_partner_pairs(drone_near, slot_near, col_of_row)
+            bad_rows, bad_cols = np.concatenate([bad_rows, more_rows]), np.concatenate([bad_cols, more_cols])
+        new = _not_in(bad_rows * n + bad_cols, pairs)
+        if new.size == 0:
+            break
+        stats["added"] += int(new.size)
+        pairs = _unique_sorted(np.concatenate([pairs, new]))
+        state = (col_of_row, v)
+    else:
+        raise RuntimeError(f"no certificate after {MAX_ROUNDS} rounds")
+    if squared:
+        return col_of_row, u + row_term, v + col_term, v, stats
+    return col_of_row, u, v, v, stats
