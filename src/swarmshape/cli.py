@@ -1,4 +1,4 @@
-"""Command line: ``swarmshape run [SCENARIO] [--out DIR]`` and ``swarmshape formations``.
+"""Command line: ``swarmshape run [SCENARIO] [--out DIR]``, ``check``, ``formations``, ``sweep``, ``sweep-report``.
 
 Exit status: 0 success, 2 usage or scenario errors (one line per problem, no traceback),
 1 a simulation that could not finish.
@@ -29,6 +29,9 @@ def _parser() -> argparse.ArgumentParser:
     forms = sub.add_parser("formations", help="draw every formation template to a PNG")
     forms.add_argument("--out", type=Path, default=Path("runs/formations.png"))
     forms.add_argument("--slots", type=int, default=119)
+    from .sweep.command import add_parsers
+
+    add_parsers(sub)
     return parser
 
 
@@ -124,6 +127,10 @@ def main(argv=None) -> int:
         from .report import check_report
 
         return check_report(args.out)
+    if args.command in ("sweep", "sweep-report"):
+        from .sweep.command import run_report, run_sweep
+
+        return run_sweep(args) if args.command == "sweep" else run_report(args)
     return _formations(args)
 
 

@@ -316,8 +316,7 @@ def make_formation(config: FormationConfig, n_slots: int, name: str = "formation
     A ``csv`` formation reads its offsets (m, formation frame; columns x, y, z; ``#`` comments and
     one header line allowed) and keeps all of them whatever ``n_slots`` is: with more slots than
     followers the first rows are filled first, with fewer the extra followers are spares (no slot;
-    they hold their place in the leader's frame, or park above the formation in safe mode, and
-    take a slot when a drone is lost).
+    the simulation parks them above the formation, and they take a slot when a drone is lost).
     """
     from . import formations as f
 
