@@ -19,7 +19,8 @@ cost_matrix
     The cost matrix an objective minimises.
 """
 
-from .api import SPARSE_MIN_DRONES, Assignment, assign, verify, verify_points
+from .api import SPARSE_MIN_DRONES, Assignment, assign
+from .certify import verify, verify_points
 from .costs import PAPER_EPSILON_M, Objective, Transform, cost_matrix
 from .lsa import linear_sum_assignment
 

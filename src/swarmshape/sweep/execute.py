@@ -46,7 +46,7 @@ def _finish(plan, store, skipped, ran):
 
 
 def execute(plan: SweepPlan, out_dir, *, scheduler: str | None = None, workers: int | None = None,
-            keep_runs: bool = False, progress: bool = True, retries: int = 2) -> SweepOutcome:
+            keep_runs: bool = False, progress: bool = True, retries: int = 2, client=None) -> SweepOutcome:
     """Run what ``out_dir`` does not hold yet; return how it went.
 
     Parameters
@@ -55,6 +55,7 @@ def execute(plan: SweepPlan, out_dir, *, scheduler: str | None = None, workers: 
         default: a LocalCluster with ``workers`` processes (default one per core), one thread each
     keep_runs : bool — also write each run's folder (summary.json, trajectories) to ``OUT/runs/``
         (the workers must see that folder: on another machine it is written there)
+    client : distributed.Client, optional — use this client (left open) instead of making one
     """
     from dask.distributed import Client, LocalCluster, as_completed
 
@@ -68,11 +69,12 @@ def execute(plan: SweepPlan, out_dir, *, scheduler: str | None = None, workers: 
     if not todo:
         return _finish(plan, store, skipped, ran)
     keep_dir = str((store.out / "runs").resolve()) if keep_runs else None
-    cluster = None
-    if scheduler is None:
+    cluster, own_client = None, client is None
+    if own_client and scheduler is None:
         cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1, processes=True,
                                dashboard_address=None, silence_logs=logging.ERROR)
-    client = Client(cluster if cluster is not None else scheduler)
+    if own_client:
+        client = Client(cluster if cluster is not None else scheduler)
     bar = _progress(len(specs), skipped, progress)
     try:
         client.run(warm_up)
@@ -87,7 +89,8 @@ def execute(plan: SweepPlan, out_dir, *, scheduler: str | None = None, workers: 
     finally:
         if bar is not None:
             bar.close()
-        client.close()
+        if own_client:
+            client.close()
         if cluster is not None:
             cluster.close()
     return _finish(plan, store, skipped, ran)

@@ -1,0 +1,75 @@
+"""Sweep throughput: the same 64 runs on a Dask LocalCluster and in one serial loop, side by side.
+
+Run:  python benchmarks/bench_sweep.py [--runs 64] [--workers 2] [--duration 20]
+
+The runs are Experiment 1 (120 drones) shortened to ``--duration`` simulated seconds, seeds
+0 … runs-1. Both sides start warm (the compiled solver loaded: in this process for the serial
+loop, on every worker by ``execute``'s warm-up); the cluster's start-up is reported separately.
+Throughput = runs / wall seconds from the first task to the last stored row. Rows of both sides
+are compared (timing columns aside) to show they are the same runs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import tempfile
+import time
+from pathlib import Path
+
+import pyarrow.parquet as pq
+
+from swarmshape.sweep import SweepPlan, execute, execute_serial, parse_seeds
+from swarmshape.sweep.rows import warm_up
+
+TIMINGS = {"wall_time_s", "task_seconds", "solve_ms_mean", "solve_ms_max"}
+
+
+def _rows(out):
+    rows = {}
+    for row in pq.read_table(Path(out) / "results.parquet").to_pylist():
+        summary = json.loads(row.pop("summary_json"))
+        summary.pop("wall_time_s"), summary.pop("assignment_solve_ms")
+        rows[row["run_id"]] = (json.dumps(summary, sort_keys=True),
+                               {k: v for k, v in row.items() if k not in TIMINGS and not (isinstance(v, float) and v != v)})
+    return rows
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--runs", type=int, default=64)
+    parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--duration", type=float, default=20.0)
+    args = parser.parse_args(argv)
+    from dask.distributed import Client, LocalCluster
+
+    plan = SweepPlan("exp1", parse_seeds(f"0:{args.runs}"), (), (f"duration_s={args.duration}",))
+    warm_up()
+    with tempfile.TemporaryDirectory() as tmp:
+        start = time.perf_counter()
+        execute_serial(plan, Path(tmp) / "serial")
+        serial = time.perf_counter() - start
+        start = time.perf_counter()
+        cluster = LocalCluster(n_workers=args.workers, threads_per_worker=1, processes=True, dashboard_address=None,
+                               silence_logs=logging.ERROR)
+        client = Client(cluster)
+        startup = time.perf_counter() - start
+        try:
+            start = time.perf_counter()
+            execute(plan, Path(tmp) / "dask", client=client, progress=False)
+            parallel = time.perf_counter() - start
+        finally:
+            client.close()
+            cluster.close()
+        same = _rows(Path(tmp) / "serial") == _rows(Path(tmp) / "dask")
+    print(f"{args.runs} runs of Experiment 1 shortened to {args.duration:g} s")
+    print(f"{'side':<26} {'wall s':>8} {'runs / s':>9} {'x serial':>9}")
+    print(f"{'serial loop (1 process)':<26} {serial:8.2f} {args.runs / serial:9.2f} {1.0:9.2f}")
+    print(f"{f'LocalCluster, {args.workers} workers':<26} {parallel:8.2f} {args.runs / parallel:9.2f} {serial / parallel:9.2f}")
+    print(f"cluster start-up (not in the throughput): {startup:.2f} s; "
+          f"with it: {serial / (parallel + startup):.2f}x; rows identical: {same}")
+
+
+if __name__ == "__main__":
+    main()
