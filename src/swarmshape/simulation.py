@@ -4,13 +4,13 @@ Per integration step ``dt_s``: the leader's state comes from its plan; every con
 ``control_period_s`` (a multiple of ``dt_s``) faults are applied, the followers' estimate of the
 leader is updated over the link, the slot targets ``p_L + v_L·Δt + R·d_j`` are computed,
 followers are (re)assigned with Kuhn–Munkres, and the control law gives accelerations that are
-held until the next control step (zero-order hold) and run through the actuator chain
-(thrust, attitude, X-quadrotor rotor speeds, :class:`~swarmshape.actuators.ActuatorLog`); the point masses are integrated exactly for
-that constant acceleration plus any wind. Drone 0 starts as the leader.
+held until the next control step (zero-order hold) and run through the actuator chain (thrust,
+attitude, X-quadrotor rotor speeds, :class:`~swarmshape.actuators.ActuatorLog`); the point masses
+are integrated exactly for that constant acceleration plus any wind. Drone 0 starts as the leader.
 
 Spares: when a formation has fewer slots than there are followers (a CSV), parking places
-``1.1 · 2√2 R`` apart above the formation (:func:`~swarmshape.transitions.parking_offsets`) are added
-as extra targets, so every follower always has a place, the spares hold theirs clear of the
+``1.1 · 2√2 R`` apart above the formation (:func:`~swarmshape.transitions.parking_offsets`) are
+added as extra targets, so every follower always has a place, the spares hold theirs clear of the
 formation, and a loss is a new (square) problem in which the holes are filled. Recorded
 ``slot_of`` is -1 for a spare; its ``slot_position`` is its parking place.
 
