@@ -205,3 +205,13 @@ def test_assignment_policy_and_hysteresis_control_slot_changes(overrides, expect
     # every follower always holds a distinct slot
     held = result.slot_of[:, 1:]
     assert (held >= 0).all() and all(np.unique(row).size == row.size for row in held)
+
+
+def test_csv_in_scientific_notation_keeps_its_first_row(tmp_path):
+    from swarmshape.scenario import read_points_csv
+
+    path = tmp_path / "points.csv"
+    np.savetxt(path, np.array([[1.5, -2.0, 3.0], [4.0, 5.0, 6.0]]), delimiter=",")  # "1.500000000000000000e+00,..."
+    np.testing.assert_array_equal(read_points_csv(str(path), "f"), [[1.5, -2.0, 3.0], [4.0, 5.0, 6.0]])
+    path.write_text("x,y,z\n1,2,3\n")
+    np.testing.assert_array_equal(read_points_csv(str(path), "f"), [[1.0, 2.0, 3.0]])

@@ -1,4 +1,5 @@
-"""Command line: ``swarmshape run [SCENARIO] [--out DIR]``, ``check``, ``formations``, ``sweep``, ``sweep-report``.
+"""Command line: ``swarmshape run [SCENARIO] [--out DIR]``, ``check``, ``formations``, ``sweep``, ``sweep-report``,
+``serve``, ``plan-transition``.
 
 Exit status: 0 success, 2 usage or scenario errors (one line per problem, no traceback),
 1 a simulation that could not finish.
@@ -29,9 +30,11 @@ def _parser() -> argparse.ArgumentParser:
     forms = sub.add_parser("formations", help="draw every formation template to a PNG")
     forms.add_argument("--out", type=Path, default=Path("runs/formations.png"))
     forms.add_argument("--slots", type=int, default=119)
-    from .sweep.command import add_parsers
+    from .planning_command import add_parsers as add_planning
+    from .sweep.command import add_parsers as add_sweep
 
-    add_parsers(sub)
+    add_sweep(sub)
+    add_planning(sub)
     return parser
 
 
@@ -127,6 +130,10 @@ def main(argv=None) -> int:
         from .report import check_report
 
         return check_report(args.out)
+    if args.command in ("serve", "plan-transition"):
+        from .planning_command import run_plan_transition, run_serve
+
+        return run_serve(args) if args.command == "serve" else run_plan_transition(args)
     if args.command in ("sweep", "sweep-report"):
         from .sweep.command import run_report, run_sweep
 

@@ -333,10 +333,19 @@ def make_formation(config: FormationConfig, n_slots: int, name: str = "formation
         return f.grid_formation(n_slots, columns=config.columns, spacing_m=config.spacing_m)
     if config.shape == "sphere":
         return f.sphere_formation(n_slots, radius_m=config.radius_m)
-    return f.custom_formation(_read_offsets_csv(config.path, f"formations.{name}.path"), name=name)
+    return f.custom_formation(read_points_csv(config.path, f"formations.{name}.path"), name=name)
 
 
-def _read_offsets_csv(path: str, field: str):
+def _numeric_row(line: str) -> bool:
+    try:
+        [float(x) for x in line.split(",")]
+    except ValueError:
+        return False
+    return True
+
+
+def read_points_csv(path: str, field: str):
+    """Points (K, 3), m, from a CSV of x, y, z rows (``#`` comments and one header line allowed)."""
     import numpy as np
 
     try:
@@ -344,8 +353,8 @@ def _read_offsets_csv(path: str, field: str):
             lines = [line for line in handle if line.strip() and not line.lstrip().startswith("#")]
     except OSError as error:
         raise ScenarioError([f"{field}: cannot read {path}: {error.strerror}"]) from None
-    if lines and any(c.isalpha() for c in lines[0]):
-        lines = lines[1:]  # header
+    if lines and not _numeric_row(lines[0]):
+        lines = lines[1:]  # a header (not "any letter": 1.5e+01 is a number)
     try:
         offsets = np.array([[float(x) for x in line.split(",")] for line in lines], dtype=float)
     except ValueError as error:
