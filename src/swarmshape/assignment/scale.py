@@ -38,8 +38,8 @@ CANDIDATES_PER_POINT = 8
 WARM_CANDIDATES = 4
 VIOLATORS_PER_ROW = 8
 MAX_ROUNDS = 50
-MULTISCALE_MIN = 2000  # from this size on, a coarse solve on every 8th point gives the start
-COARSE_FACTOR = 8
+MULTISCALE_MIN = 2000  # from this size on, a coarse solve on every COARSE_FACTOR-th point gives the start
+COARSE_FACTOR = 3  # measured: 3 gives the 16,000-drone show transition in about half the time of 8
 NEIGHBOUR_PARTNERS = 8
 
 
