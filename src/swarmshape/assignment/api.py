@@ -18,6 +18,9 @@ __all__ = ["Assignment", "assign", "validate_points", "SPARSE_MIN_DRONES"]
 #: or priorities) ``assign`` solves on a sparse candidate graph with an all-pairs certificate
 #: instead of the dense matrix: measured crossover, see ``benchmarks/bench_scale.py``.
 SPARSE_MIN_DRONES = 1000
+#: Warm starts of the ``sum`` objective stay dense up to this size: without the 4-D query the sparse
+#: certificate needs more rounds, and the dense warm start is faster below it (measured).
+SPARSE_WARM_DISTANCE_MIN = 3000
 
 
 @dataclass(frozen=True, eq=False)
@@ -197,7 +200,9 @@ def assign(positions, slots, *, objective: Objective | str = Objective.SUM,
                              f"{forbidden.dtype} {forbidden.shape}")
     priority = _validate_priority(slot_priority, m)
     warm = _usable_warm_start(warm_start, n, m, objective, transform, priority)
-    if (n == m and n >= SPARSE_MIN_DRONES and forbidden is None and priority is None
+    sparse_size = n >= SPARSE_MIN_DRONES and (warm is None or objective is Objective.SUM_SQUARED
+                                              or n >= SPARSE_WARM_DISTANCE_MIN)
+    if (n == m and sparse_size and forbidden is None and priority is None
             and transform is Transform.EXACT and objective is not Objective.BOTTLENECK):
         return _sparse_assign(positions, slots, objective, warm)
     cost, base, distances, shifts = _solver_cost(positions, slots, objective, transform, forbidden)

@@ -305,11 +305,13 @@ def _warm_pairs(positions, slots, objective, p_c, s_c, warm):
     if objective is Objective.SUM_SQUARED:
         best, _ = _lifted_best(p_c, s_c, v, k)
         kth = None
-    else:
-        distance, best = cKDTree(slots).query(positions, k=k, workers=-1)
-        best, kth = best.reshape(n, k), distance.reshape(n, k)[:, -1]
-    rows.append(np.repeat(np.arange(n), k))
-    cols.append(best.reshape(-1))
+        rows.append(np.repeat(np.arange(n), k))
+        cols.append(best.reshape(-1))
+    else:  # distance costs have no 4-D query: the cold graph's neighbours and rank pairs instead
+        near_rows, near_cols, kth = _knn_pairs(positions, slots, k)
+        extra_rows, extra_cols, _ = _knn_pairs(_normalised(positions), _normalised(slots), k)
+        rows += [near_rows, extra_rows]
+        cols += [near_cols, extra_cols]
     return _unique_sorted(np.concatenate(rows) * n + np.concatenate(cols)), (col_of_row, v), kth
 
 
@@ -341,7 +343,10 @@ def solve_geometric(positions, slots, objective, warm=None, k=CANDIDATES_PER_POI
     origin = slots.mean(axis=0)
     drone_near = slot_near = None
     local_p, local_s = positions - origin, slots - origin
-    for _ in range(MAX_ROUNDS):
+    for round_index in range(MAX_ROUNDS):
+        # each round adds the most violated pairs of each row; twice as many every other round, so
+        # a poor first graph (a warm start far from the new optimum) costs few rounds
+        keep = min(n, VIOLATORS_PER_ROW << (round_index // 2))
         rows, cols = pairs // n, pairs % n
         costs = _edge_costs(objective, rows, cols, positions, slots, p_c, s_c)
         solved = sparse_solve(n, rows, cols, costs, warm=state)
@@ -354,12 +359,12 @@ def solve_geometric(positions, slots, objective, warm=None, k=CANDIDATES_PER_POI
         scale = max(1.0, float(np.abs(costs).max()))
         tol = rtol * scale
         if squared:
-            bad_rows, bad_cols = _squared_violators(p_c, s_c, u, v, tol, VIOLATORS_PER_ROW)
+            bad_rows, bad_cols = _squared_violators(p_c, s_c, u, v, tol, keep)
         else:
-            bad_rows, bad_cols = _distance_violators(local_p, local_s, u, v, kth, tol, VIOLATORS_PER_ROW)
+            bad_rows, bad_cols = _distance_violators(local_p, local_s, u, v, kth, tol, keep)
         if bad_rows.size == 0:
             break
-        if NEIGHBOUR_PARTNERS and warm is None:
+        if NEIGHBOUR_PARTNERS and (warm is None or not squared):
             if drone_near is None:
                 kn = min(NEIGHBOUR_PARTNERS + 1, n)
                 drone_near = cKDTree(positions).query(positions, k=kn)[1][:, 1:]
