@@ -1,0 +1,117 @@
+"""`swarmshape serve` under the plugin's requests: latency at 100, 1,000 and 16,000 drones, and load.
+
+Run:  python benchmarks/bench_serve.py [--sizes 100 1000 16000] [--repeats 5] [--clients 4] [--requests 40]
+
+Starts ``swarmshape serve`` as its own process on a free loopback port and calls it as Skybrush
+Studio for Blender does (gzip-compressed JSON POSTs with urllib). Point sets are show-like: a
+take-off grid (3 m spacing) to a sphere shell in the sky. Reported per endpoint and size: p50 and
+p95 latency over ``--repeats`` requests, with the server's peak resident memory (VmHWM) at the
+end; then throughput of ``--requests`` 1,000-drone ``match-points`` calls from ``--clients``
+concurrent clients, and a check that the server still answers correctly after bad requests.
+"""
+
+from __future__ import annotations
+
+import argparse
+import gzip
+import json
+import math
+import socket
+import subprocess
+import sys
+import time
+import urllib.error
+import urllib.request
+from concurrent.futures import ThreadPoolExecutor
+
+import numpy as np
+
+from swarmshape.formations import grid_formation, sphere_formation
+
+
+def post(root, path, data, timeout=600):
+    body = gzip.compress(json.dumps(data).encode())
+    request = urllib.request.Request(root + path, data=body, method="POST",
+                                     headers={"Content-Type": "application/json", "Content-Encoding": "gzip"})
+    try:
+        with urllib.request.urlopen(request, timeout=timeout) as response:
+            return response.status, json.load(response)
+    except urllib.error.HTTPError as error:
+        return error.status, json.loads(error.read().decode())
+
+
+def points(n, seed=0):
+    rng = np.random.default_rng(seed)
+    source = grid_formation(n, columns=int(math.sqrt(n)), spacing_m=3.0).offsets[rng.permutation(n)]
+    target = sphere_formation(n, radius_m=max(10.0, 1.5 * math.sqrt(n))).offsets + [0.0, 0.0, 60.0]
+    return source.tolist(), target.tolist()
+
+
+def peak_mb(pid):
+    with open(f"/proc/{pid}/status") as status:
+        for line in status:
+            if line.startswith("VmHWM:"):
+                return int(line.split()[1]) / 1024
+    return float("nan")
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--sizes", type=int, nargs="+", default=[100, 1000, 16000])
+    parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--clients", type=int, default=4)
+    parser.add_argument("--requests", type=int, default=40)
+    args = parser.parse_args(argv)
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        port = probe.getsockname()[1]
+    server = subprocess.Popen([sys.executable, "-m", "swarmshape.cli", "serve", "--port", str(port)],
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    root = f"http://127.0.0.1:{port}/api/v1/"
+    try:
+        deadline = time.time() + 60
+        while time.time() < deadline:
+            try:
+                urllib.request.urlopen(root + "queries/version", timeout=2).close()
+                break
+            except OSError:
+                time.sleep(0.2)
+        limits = {"max_velocity_xy": 8.0, "max_velocity_z": 3.0, "max_acceleration": 4.0,
+                  "transition_method": "const_jerk", "matching_method": "optimal"}
+        print(f"{'endpoint':<16} {'N':>6} {'p50 s':>8} {'p95 s':>8} {'server peak MB':>15}  answer")
+        for n in args.sizes:
+            source, target = points(n)
+            for endpoint, extra in (("match-points", {}), ("plan-transition", limits)):
+                times, answer = [], None
+                for _ in range(args.repeats if n < 16000 else max(2, args.repeats // 2)):
+                    start = time.perf_counter()
+                    status, answer = post(root, f"operations/{endpoint}", {"version": 1, "source": source,
+                                                                          "target": target, **extra})
+                    times.append(time.perf_counter() - start)
+                    assert status == 200, answer
+                p50, p95 = np.percentile(times, [50, 95])
+                note = f"clearance {answer['clearance']:.2f} m, certified {answer['certified']}"
+                if endpoint == "plan-transition":
+                    note += f", duration {answer['durations'][0]:.1f} s"
+                print(f"{endpoint:<16} {n:>6} {p50:8.3f} {p95:8.3f} {peak_mb(server.pid):15.0f}  {note}", flush=True)
+        source, target = points(1000, seed=1)
+        expected = post(root, "operations/match-points", {"version": 1, "source": source, "target": target})[1]
+        bad = [post(root, "operations/match-points", {"version": 1, "source": [[0, 0]], "target": [[0, 0, 0]]}),
+               post(root, "operations/render", {})]
+        start = time.perf_counter()
+        with ThreadPoolExecutor(args.clients) as pool:
+            answers = list(pool.map(lambda _: post(root, "operations/match-points",
+                                                   {"version": 1, "source": source, "target": target}),
+                                    range(args.requests)))
+        wall = time.perf_counter() - start
+        same = all(status == 200 and a["mapping"] == expected["mapping"] for status, a in answers)
+        print(f"\nload: {args.requests} match-points requests of 1000 drones from {args.clients} clients in "
+              f"{wall:.2f} s = {args.requests / wall:.2f} requests/s; all answers identical: {same}; "
+              f"bad requests answered {[b[0] for b in bad]}; server peak {peak_mb(server.pid):.0f} MB")
+    finally:
+        server.terminate()
+        server.wait(10)
+
+
+if __name__ == "__main__":
+    main()
