@@ -3,8 +3,9 @@
 Run:  python benchmarks/bench_sweep.py [--runs 64] [--workers 2] [--duration 20]
 
 The runs are Experiment 1 (120 drones) shortened to ``--duration`` simulated seconds, seeds
-0 … runs-1. Both sides start warm (the compiled solver loaded: in this process for the serial
-loop, on every worker by ``execute``'s warm-up); the cluster's start-up is reported separately.
+0 … runs-1. Both sides start warm (``warm_up``, a tiny run that loads every compiled kernel:
+in this process before the serial loop, on every worker right after the cluster starts); the
+cluster's start-up and warm-up are reported separately.
 Throughput = runs / wall seconds from the first task to the last stored row. Rows of both sides
 are compared (timing columns aside) to show they are the same runs.
 """
@@ -54,6 +55,7 @@ def main(argv=None):
         cluster = LocalCluster(n_workers=args.workers, threads_per_worker=1, processes=True, dashboard_address=None,
                                silence_logs=logging.ERROR)
         client = Client(cluster)
+        client.run(warm_up)  # both sides start warm: this process ran warm_up() before its loop
         startup = time.perf_counter() - start
         try:
             start = time.perf_counter()
@@ -67,7 +69,7 @@ def main(argv=None):
     print(f"{'side':<26} {'wall s':>8} {'runs / s':>9} {'x serial':>9}")
     print(f"{'serial loop (1 process)':<26} {serial:8.2f} {args.runs / serial:9.2f} {1.0:9.2f}")
     print(f"{f'LocalCluster, {args.workers} workers':<26} {parallel:8.2f} {args.runs / parallel:9.2f} {serial / parallel:9.2f}")
-    print(f"cluster start-up (not in the throughput): {startup:.2f} s; "
+    print(f"cluster start-up and warm-up (not in the throughput): {startup:.2f} s; "
           f"with it: {serial / (parallel + startup):.2f}x; rows identical: {same}")
 
 

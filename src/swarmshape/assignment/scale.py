@@ -109,6 +109,20 @@ def _edge_costs(objective, rows, cols, positions, slots, p_c, s_c):
     return np.sqrt(np.einsum("ij,ij->i", gap, gap))
 
 
+@njit(cache=True, inline="always")
+def _keep_most_violated(best_values, best_slots, reduced, slot):
+    """Insert ``(reduced, slot)`` into the ascending top-k buffers if it is among the k smallest."""
+    q = best_values.size - 1
+    if reduced >= best_values[q]:
+        return
+    while q > 0 and best_values[q - 1] > reduced:
+        best_values[q] = best_values[q - 1]
+        best_slots[q] = best_slots[q - 1]
+        q -= 1
+    best_values[q] = reduced
+    best_slots[q] = slot
+
+
 @njit(cache=True, parallel=True)
 def _violations_kernel(positions, slots, u, v, squared, tol, rows, keep):
     """For each row in ``rows``: its smallest reduced cost and up to ``keep`` violating slots."""
@@ -131,14 +145,8 @@ def _violations_kernel(positions, slots, u, v, squared, tol, rows, keep):
             reduced = c - u[i] - v[j]
             if reduced < smallest:
                 smallest = reduced
-            if reduced < -tol and reduced < best_values[keep - 1]:
-                q = keep - 1
-                while q > 0 and best_values[q - 1] > reduced:
-                    best_values[q] = best_values[q - 1]
-                    best_slots[q] = best_slots[q - 1]
-                    q -= 1
-                best_values[q] = reduced
-                best_slots[q] = j
+            if reduced < -tol:
+                _keep_most_violated(best_values, best_slots, reduced, j)
         worst[k] = smallest
         for q in range(keep):
             found[k, q] = best_slots[q]
@@ -165,14 +173,8 @@ def _prefix_violations_kernel(positions, slots_by_v, v_by_v, order, u, bound, to
             dy = py - slots_by_v[q, 1]
             dz = pz - slots_by_v[q, 2]
             reduced = np.sqrt(dx * dx + dy * dy + dz * dz) - u[i] - v_by_v[q]
-            if reduced < -tol and reduced < best_values[keep - 1]:
-                r = keep - 1
-                while r > 0 and best_values[r - 1] > reduced:
-                    best_values[r] = best_values[r - 1]
-                    best_slots[r] = best_slots[r - 1]
-                    r -= 1
-                best_values[r] = reduced
-                best_slots[r] = order[q]
+            if reduced < -tol:
+                _keep_most_violated(best_values, best_slots, reduced, order[q])
         for r in range(keep):
             found[k, r] = best_slots[r]
     return found

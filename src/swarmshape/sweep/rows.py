@@ -101,8 +101,10 @@ def run_row(spec: RunSpec, keep_runs_dir: str | None = None) -> dict:
 
 
 def warm_up():
-    """Load the compiled solver and kernels on a worker before it gets real tasks."""
-    from ..assignment import assign
+    """Import the simulation and load every compiled kernel on a worker (a 0.2 s, 4-drone run of
+    Experiment 1) before it gets real tasks, so no task pays for it."""
+    from ..scenario import resolve_scenario
+    from ..simulation import simulate
 
-    assign(np.zeros((2, 3)), np.eye(3)[:2])
+    simulate(resolve_scenario("exp1", ["swarm.n_drones=4", "duration_s=0.2"]))
     return True
