@@ -6,7 +6,9 @@ The runs are Experiment 1 (120 drones) shortened to ``--duration`` simulated sec
 0 … runs-1. Both sides start warm (``warm_up``, a tiny run that loads every compiled kernel:
 in this process before the serial loop, on every worker right after the cluster starts); the
 cluster's start-up and warm-up are reported separately.
-Throughput = runs / wall seconds from the first task to the last stored row. Rows of both sides
+Throughput = runs / wall seconds from the first task to the last stored row. Also shown: the
+same runs in two plain warm processes without Dask (the machine's ceiling), and the CPU that
+this process (client and in-process scheduler) used during the Dask run. Rows of both sides
 are compared (timing columns aside) to show they are the same runs.
 """
 
@@ -15,6 +17,9 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import resource
+import subprocess
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -35,6 +40,35 @@ def _rows(out):
         rows[row["run_id"]] = (json.dumps(summary, sort_keys=True),
                                {k: v for k, v in row.items() if k not in TIMINGS and not (isinstance(v, float) and v != v)})
     return rows
+
+
+PLAIN = """
+import sys
+from swarmshape.scenario import resolve_scenario
+from swarmshape.simulation import simulate
+from swarmshape.sweep.rows import warm_up
+warm_up()
+print("ready", flush=True)
+sys.stdin.readline()
+for seed in range(int(sys.argv[1]), int(sys.argv[2])):
+    simulate(resolve_scenario("exp1", [f"duration_s={sys.argv[3]}", f"seed={seed}"]))
+"""
+
+
+def _two_plain_processes(runs, duration):
+    """Wall seconds for the same runs split over two independent warm processes: the machine's ceiling."""
+    half = runs // 2
+    workers = [subprocess.Popen([sys.executable, "-c", PLAIN, str(a), str(b), str(duration)], stdin=subprocess.PIPE,
+                                stdout=subprocess.PIPE, text=True) for a, b in ((0, half), (half, runs))]
+    for worker in workers:
+        worker.stdout.readline()
+    start = time.perf_counter()
+    for worker in workers:
+        worker.stdin.write("go\n")
+        worker.stdin.flush()
+    for worker in workers:
+        worker.wait()
+    return time.perf_counter() - start
 
 
 def main(argv=None):
@@ -58,17 +92,24 @@ def main(argv=None):
         client.run(warm_up)  # both sides start warm: this process ran warm_up() before its loop
         startup = time.perf_counter() - start
         try:
+            cpu_before = resource.getrusage(resource.RUSAGE_SELF)
             start = time.perf_counter()
             execute(plan, Path(tmp) / "dask", client=client, progress=False)
             parallel = time.perf_counter() - start
+            cpu_after = resource.getrusage(resource.RUSAGE_SELF)
         finally:
             client.close()
             cluster.close()
         same = _rows(Path(tmp) / "serial") == _rows(Path(tmp) / "dask")
+        ceiling = _two_plain_processes(args.runs, args.duration)
+    client_cpu = (cpu_after.ru_utime - cpu_before.ru_utime) + (cpu_after.ru_stime - cpu_before.ru_stime)
     print(f"{args.runs} runs of Experiment 1 shortened to {args.duration:g} s")
     print(f"{'side':<26} {'wall s':>8} {'runs / s':>9} {'x serial':>9}")
     print(f"{'serial loop (1 process)':<26} {serial:8.2f} {args.runs / serial:9.2f} {1.0:9.2f}")
     print(f"{f'LocalCluster, {args.workers} workers':<26} {parallel:8.2f} {args.runs / parallel:9.2f} {serial / parallel:9.2f}")
+    print(f"{'2 plain processes (no Dask)':<26} {ceiling:8.2f} {args.runs / ceiling:9.2f} {serial / ceiling:9.2f}")
+    print(f"client and in-process scheduler CPU during the Dask run: {client_cpu:.2f} s "
+          f"({100 * client_cpu / parallel:.0f} % of one core)")
     print(f"cluster start-up and warm-up (not in the throughput): {startup:.2f} s; "
           f"with it: {serial / (parallel + startup):.2f}x; rows identical: {same}")
 
