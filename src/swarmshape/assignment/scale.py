@@ -36,8 +36,9 @@ __all__ = ["solve_geometric", "all_pairs_violations", "centred_terms", "CANDIDAT
 
 CANDIDATES_PER_POINT = 8
 WARM_CANDIDATES = 4
+WARM_SQUARED_CANDIDATES = 3  # measured at 16,000 drones: 2 needs a second round, 4 costs more query
 VIOLATORS_PER_ROW = 8
-MAX_ROUNDS = 50
+MAX_ROUNDS = 200  # pairs only ever join the graph, so the loop ends; this only bounds a pathological case
 MULTISCALE_MIN = 2000  # from this size on, a coarse solve on every COARSE_FACTOR-th point gives the start
 COARSE_FACTOR = 3  # measured: 3 gives the 16,000-drone show transition in about half the time of 8
 NEIGHBOUR_PARTNERS = 8
@@ -205,12 +206,32 @@ def all_pairs_violations(positions, slots, u, v, squared: bool, tol: float, rows
                               np.asarray(u, float), np.asarray(v, float), bool(squared), float(tol), rows, keep)
 
 
-def _squared_violators(p_c, s_c, u, v, tol, keep):
-    """(rows, cols) of the pairs with ``K_ij - u_i - v_j < -tol`` among each drone's ``keep`` most
-    violated (4-D nearest-neighbour query)."""
-    index, reduced = _lifted_best(p_c, s_c, v, keep)
-    bad = reduced - u[:, None] < -tol
-    return np.nonzero(bad)[0], index[bad]
+class _LiftedQueries:
+    """The 4-D queries of one problem, remembering the last: solves after a warm start only ever
+    lower slot labels, and lowering ``v`` can only raise ``K_ij - v_j``, so the last query's
+    per-row minimum stays a lower bound. A row whose bound already clears its label needs no new
+    query; only the others are queried again (exactly, at the new labels)."""
+
+    def __init__(self, p_c, s_c):
+        self.p_c, self.s_c, self.last = p_c, s_c, None
+
+    def best(self, v, keep, rows=None):
+        index, reduced = _lifted_best(self.p_c, self.s_c, v, keep, rows)
+        if rows is None:
+            self.last = (v.copy(), reduced[:, 0].copy())
+        return index, reduced
+
+    def violators(self, u, v, tol, keep):
+        """(rows, cols) of pairs with ``K_ij - u_i - v_j < -tol`` among each drone's ``keep`` most violated."""
+        rows = None
+        if self.last is not None and bool(np.all(v <= self.last[0])):
+            rows = np.nonzero(self.last[1] - u < -tol)[0]  # the bound does not clear these
+            if rows.size == 0:
+                return rows, rows
+        index, reduced = self.best(v, keep, rows)
+        bad = reduced - (u if rows is None else u[rows])[:, None] < -tol
+        hit = np.nonzero(bad)[0]
+        return (hit if rows is None else rows[hit]), index[bad]
 
 
 def _unique_sorted(keys):
@@ -227,12 +248,14 @@ def _not_in(keys, sorted_set):
     return keys[sorted_set[at] != keys] if sorted_set.size else keys
 
 
-def _lifted_best(p_c, s_c, v, keep):
-    """For each drone its ``keep`` slots of smallest ``K_ij - v_j`` (centred squared kernel), by
-    one 4-D nearest-neighbour query; returns (indices (N, keep), their reduced costs + u-free part)."""
+def _lifted_best(p_c, s_c, v, keep, rows=None):
+    """For each drone (of ``rows``, default all) its ``keep`` slots of smallest ``K_ij - v_j``
+    (centred squared kernel), by one 4-D nearest-neighbour query; returns (indices (R, keep),
+    those values ``K_ij - v_j``)."""
     weight = np.einsum("ij,ij->i", s_c, s_c) + v
     top = weight.max()
     lifted = np.column_stack([s_c, np.sqrt(np.maximum(top - weight, 0.0))])
+    p_c = p_c if rows is None else p_c[rows]
     query = np.column_stack([p_c, np.zeros(p_c.shape[0])])
     keep = min(keep, s_c.shape[0])
     distance, index = cKDTree(lifted).query(query, k=keep, workers=-1)
@@ -295,19 +318,26 @@ def _cold_pairs(positions, slots, objective, p_c, s_c, col_term, k):
     return _unique_sorted(np.concatenate(parts_r) * n + np.concatenate(parts_c)), state, kth
 
 
-def _warm_pairs(positions, slots, objective, p_c, s_c, warm):
+def _warm_pairs(positions, slots, objective, p_c, s_c, warm, lifted):
     """Warm start: the previous matching (a perfect matching, so the graph is feasible) plus each
-    drone's ``WARM_CANDIDATES`` best slots — at the previous prices (4-D query) for ``sum_squared``,
-    nearest for ``sum`` (which also gives the bound the certificate needs)."""
+    drone's ``WARM_CANDIDATES`` best slots at the restart labels (for ``sum_squared``: a flat 4-D
+    query, i.e. its nearest slots) or nearest slots and neighbours after normalising (``sum``:
+    they also give the bound the certificate needs; in the rounds, neighbour partners join)."""
     n = positions.shape[0]
     col_of_row, v = np.asarray(warm[0], np.int64), np.asarray(warm[1], float)
+    if objective is Objective.SUM_SQUARED:
+        # Restart from the labels v_j = -|s̃_j|²: then a drone's reduced costs are its squared
+        # distances (up to a row constant), a matching where every drone holds its nearest slot is
+        # already optimal, and the 4-D lift of the certificate is flat, i.e. a plain nearest-slot
+        # query. The previous labels would carry over whatever spread the cold solve left.
+        v = -np.einsum("ij,ij->i", s_c, s_c)
     matched = col_of_row >= 0
     rows, cols = [np.nonzero(matched)[0]], [col_of_row[matched]]
     k = min(WARM_CANDIDATES, n)
     if objective is Objective.SUM_SQUARED:
-        best, _ = _lifted_best(p_c, s_c, v, k)
+        best, _ = lifted.best(v, min(WARM_SQUARED_CANDIDATES, n))  # also the first certificate's bound
         kth = None
-        rows.append(np.repeat(np.arange(n), k))
+        rows.append(np.repeat(np.arange(n), best.shape[1]))
         cols.append(best.reshape(-1))
     else:  # distance costs have no 4-D query: the cold graph's neighbours and rank pairs instead
         near_rows, near_cols, kth = _knn_pairs(positions, slots, k)
@@ -337,10 +367,11 @@ def solve_geometric(positions, slots, objective, warm=None, k=CANDIDATES_PER_POI
     n = positions.shape[0]
     squared = objective is Objective.SUM_SQUARED
     p_c, s_c, row_term, col_term = centred_terms(positions, slots)
+    lifted = _LiftedQueries(p_c, s_c)
     if warm is None:
         pairs, state, kth = _cold_pairs(positions, slots, objective, p_c, s_c, col_term, k)
     else:
-        pairs, state, kth = _warm_pairs(positions, slots, objective, p_c, s_c, warm)
+        pairs, state, kth = _warm_pairs(positions, slots, objective, p_c, s_c, warm, lifted)
     stats = {"rounds": 0, "edges": 0, "augmented": 0, "added": 0}
     origin = slots.mean(axis=0)
     drone_near = slot_near = None
@@ -361,12 +392,12 @@ def solve_geometric(positions, slots, objective, warm=None, k=CANDIDATES_PER_POI
         scale = max(1.0, float(np.abs(costs).max()))
         tol = rtol * scale
         if squared:
-            bad_rows, bad_cols = _squared_violators(p_c, s_c, u, v, tol, keep)
+            bad_rows, bad_cols = lifted.violators(u, v, tol, keep)
         else:
             bad_rows, bad_cols = _distance_violators(local_p, local_s, u, v, kth, tol, keep)
         if bad_rows.size == 0:
             break
-        if NEIGHBOUR_PARTNERS and (warm is None or not squared):
+        if NEIGHBOUR_PARTNERS and (warm is None or not squared or round_index >= 1):
             if drone_near is None:
                 kn = min(NEIGHBOUR_PARTNERS + 1, n)
                 drone_near = cKDTree(positions).query(positions, k=kn)[1][:, 1:]

@@ -286,7 +286,8 @@ def sparse_solve(n, rows, cols, costs, warm=None, rtol=1e-12):
 
     Returns
     -------
-    col_of_row : (n,) int64, v : (n,) float64, u : (n,) float64, n_augmented : int
+    col_of_row : (n,) int64, v : (n,) float64, u : (n,) float64, n_augmented : int (rows that
+        were free or freed, before the row reduction and the shortest paths took them)
         or ``None`` when the graph has no perfect matching.
     """
     indptr, indices, data = _csr(n, np.asarray(rows, np.int64), np.asarray(cols, np.int64), np.asarray(costs, float))
@@ -303,11 +304,12 @@ def sparse_solve(n, rows, cols, costs, warm=None, rtol=1e-12):
         matched = col_of_row >= 0
         row_of_col[col_of_row[matched]] = np.nonzero(matched)[0]
         free = _repair(indptr, indices, data, v, col_of_row, row_of_col, matched_cost, rtol)
+    n_freed = int(free.size)
     if free.size and ROW_REDUCTION_STEPS:
         free = _augmenting_row_reduction(free, indptr, indices, data, v, col_of_row, row_of_col, matched_cost,
                                          ROW_REDUCTION_STEPS)
     if not _augment_rows(free, indptr, indices, data, v, col_of_row, row_of_col, matched_cost):
         return None
     u = matched_cost - v[col_of_row]
-    return col_of_row, v, u, int(free.size)
+    return col_of_row, v, u, n_freed
 

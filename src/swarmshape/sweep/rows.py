@@ -12,7 +12,6 @@ import json
 import time
 import traceback
 
-import numpy as np
 
 from .plan import RunSpec
 
