@@ -53,7 +53,8 @@ CHILD = textwrap.dedent("""
 
     import swarmshape.assignment.api as api
     from swarmshape.assignment import assign, cost_matrix, verify_points
-    assign(rng.random((1200, 3)), rng.random((1200, 3)), objective=objective)  # load compiled code
+    warm_p, warm_s = rng.random((1200, 3)), rng.random((1200, 3))  # load compiled code (or compile it)
+    verify_points(warm_p, warm_s, assign(warm_p, warm_s, objective=objective))
     assign(rng.random((50, 3)), rng.random((50, 3)), objective=objective)
     out = {}
     start = time.perf_counter()
