@@ -104,7 +104,7 @@ def test_plan_transition_respects_the_limits_and_keeps_the_proof(server):
     status, _, answer = call(server, "operations/plan-transition", request)
     expected = plan_transition(source, target, max_velocity_xy=6.0, max_velocity_z=2.0, max_velocity_z_up=3.0,
                                max_acceleration=3.5)
-    assert status == 200 and answer["mapping"] == expected.mapping
+    assert status == 200 and answer["version"] == 1 and answer["mapping"] == expected.mapping  # the client's check
     assert answer["durations"] == expected.durations_s and set(answer["start_times"]) == {0.0}
     duration = answer["durations"][0]
     assert len(set(answer["durations"])) == 1 and duration > 0  # synchronized: one shared profile

@@ -101,6 +101,11 @@ def test_local_cluster_rows_equal_serial_runs_and_swarmshape_run_and_resume(tmp_
     assert sorted(again.ran) == sorted(removed) and again.skipped == 2
     resumed = pq.read_table(parallel / "results.parquet")
     assert resumed.num_rows == 4 and len(set(resumed.column("run_id").to_pylist())) == 4
+    # --keep-runs: each run's folder beside the table, the same summary as its row
+    kept = execute_serial(SweepPlan("exp1", (3,), (), SHORT), tmp_path / "kept", keep_runs=True)
+    folder = tmp_path / "kept" / "runs" / kept.ran[0]
+    assert (folder / "trajectories.npz").exists()
+    assert json.loads((folder / "summary.json").read_text())["seed"] == 3
     # a failing run is a row with its error, not a crashed sweep
     failed = execute_serial(broken, tmp_path / "broken")
     assert failed.failed == 1
