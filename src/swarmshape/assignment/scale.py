@@ -36,6 +36,7 @@ __all__ = ["solve_geometric", "all_pairs_violations", "centred_terms", "CANDIDAT
 
 CANDIDATES_PER_POINT = 8
 WARM_CANDIDATES = 4
+NEAREST_HELD_SHARE = 0.95  # restart from -|s|² labels when this share of drones holds its nearest slot
 WARM_SQUARED_CANDIDATES = 3  # measured at 16,000 drones: 2 needs a second round, 4 costs more query
 VIOLATORS_PER_ROW = 8
 MAX_ROUNDS = 200  # pairs only ever join the graph, so the loop ends; this only bounds a pathological case
@@ -325,17 +326,21 @@ def _warm_pairs(positions, slots, objective, p_c, s_c, warm, lifted):
     they also give the bound the certificate needs; in the rounds, neighbour partners join)."""
     n = positions.shape[0]
     col_of_row, v = np.asarray(warm[0], np.int64), np.asarray(warm[1], float)
-    if objective is Objective.SUM_SQUARED:
-        # Restart from the labels v_j = -|s̃_j|²: then a drone's reduced costs are its squared
-        # distances (up to a row constant), a matching where every drone holds its nearest slot is
-        # already optimal, and the 4-D lift of the certificate is flat, i.e. a plain nearest-slot
-        # query. The previous labels would carry over whatever spread the cold solve left.
-        v = -np.einsum("ij,ij->i", s_c, s_c)
     matched = col_of_row >= 0
     rows, cols = [np.nonzero(matched)[0]], [col_of_row[matched]]
     k = min(WARM_CANDIDATES, n)
     if objective is Objective.SUM_SQUARED:
-        best, _ = lifted.best(v, min(WARM_SQUARED_CANDIDATES, n))  # also the first certificate's bound
+        # Formation keeping: under the labels v_j = -|s̃_j|² a drone's reduced costs are its squared
+        # distances (up to a row constant), so a matching where (almost) every drone holds its
+        # nearest slot is (almost) optimal as it is, and the certificate's 4-D lift is flat, a
+        # plain nearest-slot query. Otherwise (drones far from their slots) the previous labels
+        # are the better start.
+        natural = -np.einsum("ij,ij->i", s_c, s_c)
+        best, _ = lifted.best(natural, min(WARM_SQUARED_CANDIDATES, n))
+        if np.mean(best[:, 0] == col_of_row) >= NEAREST_HELD_SHARE:
+            v = natural
+        else:
+            best, _ = lifted.best(v, min(WARM_SQUARED_CANDIDATES, n))  # also the first certificate's bound
         kth = None
         rows.append(np.repeat(np.arange(n), best.shape[1]))
         cols.append(best.reshape(-1))
