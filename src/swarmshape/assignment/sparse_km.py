@@ -62,25 +62,36 @@ def _pop(heap_key, heap_item, size):
     return size
 
 
-@njit(cache=True)
-def _augment_from(start, indptr, indices, data, v, col_of_row, row_of_col, matched_cost,
-                  dist, scanned, pred, pred_cost, touched, heap_key, heap_item):
-    """One Dijkstra from the free row ``start``; augments and updates ``v``. False if no path."""
-    n_touched = 0
-    size = 0
-    for e in range(indptr[start], indptr[start + 1]):
+@njit(cache=True, inline="always")
+def _scan_row(i, base, indptr, indices, data, v, dist, scanned, pred, pred_cost, touched, n_touched,
+              heap_key, heap_item, size):
+    """Relax the edges of row ``i`` reached at distance offset ``base``; returns (heap size, touched).
+
+    Every row is scanned at most once per search, so at most E entries are ever pushed and the
+    heap (capacity E + 1) cannot overflow.
+    """
+    for e in range(indptr[i], indptr[i + 1]):
         j = indices[e]
-        d = data[e] - v[j]
+        if scanned[j]:
+            continue
+        d = base + data[e] - v[j]
         if d < dist[j]:
             if dist[j] == np.inf:
                 touched[n_touched] = j
                 n_touched += 1
             dist[j] = d
-            pred[j] = start
+            pred[j] = i
             pred_cost[j] = data[e]
-            if size >= heap_key.size:
-                return False, n_touched
             size = _push(heap_key, heap_item, size, d, j)
+    return size, n_touched
+
+
+@njit(cache=True)
+def _augment_from(start, indptr, indices, data, v, col_of_row, row_of_col, matched_cost,
+                  dist, scanned, pred, pred_cost, touched, heap_key, heap_item):
+    """One Dijkstra from the free row ``start``; augments and updates ``v``. False if no path."""
+    size, n_touched = _scan_row(start, 0.0, indptr, indices, data, v, dist, scanned, pred, pred_cost, touched, 0,
+                                heap_key, heap_item, 0)
     sink = -1
     delta = 0.0
     while size > 0:
@@ -95,22 +106,8 @@ def _augment_from(start, indptr, indices, data, v, col_of_row, row_of_col, match
             sink = j
             delta = d
             break
-        base = d - (matched_cost[i] - v[j])
-        for e in range(indptr[i], indptr[i + 1]):
-            j2 = indices[e]
-            if scanned[j2]:
-                continue
-            nd = base + data[e] - v[j2]
-            if nd < dist[j2]:
-                if dist[j2] == np.inf:
-                    touched[n_touched] = j2
-                    n_touched += 1
-                dist[j2] = nd
-                pred[j2] = i
-                pred_cost[j2] = data[e]
-                if size >= heap_key.size:
-                    return False, n_touched
-                size = _push(heap_key, heap_item, size, nd, j2)
+        size, n_touched = _scan_row(i, d - (matched_cost[i] - v[j]), indptr, indices, data, v, dist, scanned, pred,
+                                    pred_cost, touched, n_touched, heap_key, heap_item, size)
     if sink < 0:
         return False, n_touched
     for k in range(n_touched):  # label update of the scanned columns (the paper's Step 6)
