@@ -7,7 +7,7 @@ import numpy as np
 from .api import Assignment, validate_points
 from .bottleneck import has_matching_below
 from .costs import Objective, Transform, cost_matrix, paper_weights
-from .scale import all_pairs_violations
+from .violations import all_pairs_violations
 
 __all__ = ["verify", "verify_points"]
 

@@ -26,19 +26,18 @@ objectives ``sum`` (distance) and ``sum_squared``:
 from __future__ import annotations
 
 import numpy as np
-from numba import njit, prange
 from scipy.spatial import cKDTree
 
 from .costs import Objective
 from .sparse_km import sparse_solve
+from .violations import VIOLATORS_PER_ROW, LiftedQueries, distance_violators, lifted_best
 
-__all__ = ["solve_geometric", "all_pairs_violations", "centred_terms", "CANDIDATES_PER_POINT"]
+__all__ = ["solve_geometric", "centred_terms", "CANDIDATES_PER_POINT"]
 
 CANDIDATES_PER_POINT = 8
 WARM_CANDIDATES = 4
 NEAREST_HELD_SHARE = 0.95  # restart from -|s|² labels when this share of drones holds its nearest slot
 WARM_SQUARED_CANDIDATES = 3  # measured at 16,000 drones: 2 needs a second round, 4 costs more query
-VIOLATORS_PER_ROW = 8
 MAX_ROUNDS = 200  # pairs only ever join the graph, so the loop ends; this only bounds a pathological case
 MULTISCALE_MIN = 2000  # from this size on, a coarse solve on every COARSE_FACTOR-th point gives the start
 COARSE_FACTOR = 3  # measured: 3 gives the 16,000-drone show transition in about half the time of 8
@@ -111,130 +110,6 @@ def _edge_costs(objective, rows, cols, positions, slots, p_c, s_c):
     return np.sqrt(np.einsum("ij,ij->i", gap, gap))
 
 
-@njit(cache=True, inline="always")
-def _keep_most_violated(best_values, best_slots, reduced, slot):
-    """Insert ``(reduced, slot)`` into the ascending top-k buffers if it is among the k smallest."""
-    q = best_values.size - 1
-    if reduced >= best_values[q]:
-        return
-    while q > 0 and best_values[q - 1] > reduced:
-        best_values[q] = best_values[q - 1]
-        best_slots[q] = best_slots[q - 1]
-        q -= 1
-    best_values[q] = reduced
-    best_slots[q] = slot
-
-
-@njit(cache=True, parallel=True)
-def _violations_kernel(positions, slots, u, v, squared, tol, rows, keep):
-    """For each row in ``rows``: its smallest reduced cost and up to ``keep`` violating slots."""
-    count = rows.size
-    worst = np.empty(count)
-    found = np.full((count, keep), -1, dtype=np.int64)
-    for k in prange(count):
-        i = rows[k]
-        best_values = np.full(keep, np.inf)
-        best_slots = np.full(keep, -1, dtype=np.int64)
-        smallest = np.inf
-        px, py, pz = positions[i, 0], positions[i, 1], positions[i, 2]
-        for j in range(slots.shape[0]):
-            dx = px - slots[j, 0]
-            dy = py - slots[j, 1]
-            dz = pz - slots[j, 2]
-            c = dx * dx + dy * dy + dz * dz
-            if not squared:
-                c = np.sqrt(c)
-            reduced = c - u[i] - v[j]
-            if reduced < smallest:
-                smallest = reduced
-            if reduced < -tol:
-                _keep_most_violated(best_values, best_slots, reduced, j)
-        worst[k] = smallest
-        for q in range(keep):
-            found[k, q] = best_slots[q]
-    return worst, found
-
-
-@njit(cache=True, parallel=True)
-def _prefix_violations_kernel(positions, slots_by_v, v_by_v, order, u, bound, tol, rows, keep):
-    """Like ``_violations_kernel`` for ``|p - s|``, but a row only scans the slots whose label
-    exceeds ``bound_i - u_i - tol``: slots are sorted by label, largest first, and a slot outside
-    the row's candidates (all at distance >= ``bound_i``) can only violate if ``v_j`` does."""
-    count = rows.size
-    found = np.full((count, keep), -1, dtype=np.int64)
-    for k in prange(count):
-        i = rows[k]
-        best_values = np.full(keep, np.inf)
-        best_slots = np.full(keep, -1, dtype=np.int64)
-        limit = bound[k] - u[i] - tol
-        px, py, pz = positions[i, 0], positions[i, 1], positions[i, 2]
-        for q in range(v_by_v.size):
-            if v_by_v[q] <= limit:
-                break
-            dx = px - slots_by_v[q, 0]
-            dy = py - slots_by_v[q, 1]
-            dz = pz - slots_by_v[q, 2]
-            reduced = np.sqrt(dx * dx + dy * dy + dz * dz) - u[i] - v_by_v[q]
-            if reduced < -tol:
-                _keep_most_violated(best_values, best_slots, reduced, order[q])
-        for r in range(keep):
-            found[k, r] = best_slots[r]
-    return found
-
-
-def _distance_violators(local_p, local_s, u, v, kth, tol, keep):
-    """(rows, cols) of violated pairs for ``sum``: rows cleared by the bound are skipped, the others
-    scan only the slots whose label could make a pair outside their candidates violate."""
-    rows = np.nonzero(kth - u - v.max() < -tol)[0]
-    if rows.size == 0:
-        return rows, rows
-    order = np.argsort(-v, kind="stable")
-    found = _prefix_violations_kernel(np.ascontiguousarray(local_p), np.ascontiguousarray(local_s[order]),
-                                      np.ascontiguousarray(v[order]), order, u, kth[rows], tol, rows, keep)
-    has = found >= 0
-    return np.repeat(rows, has.sum(axis=1)), found[has]
-
-
-def all_pairs_violations(positions, slots, u, v, squared: bool, tol: float, rows=None, keep=VIOLATORS_PER_ROW):
-    """Exact smallest reduced cost ``min_j C_ij - u_i - v_j`` of each row in ``rows`` (default
-    all) over *every* slot, and up to ``keep`` slots per row where it is below ``-tol``.
-
-    ``C_ij = |p_i - s_j|`` or its square. O(N·M) time in a compiled parallel loop, O(N) memory.
-    Pass coordinates translated by a common vector (costs do not change) to keep them small.
-    """
-    rows = np.arange(positions.shape[0]) if rows is None else np.asarray(rows, dtype=np.int64)
-    return _violations_kernel(np.ascontiguousarray(positions, dtype=float), np.ascontiguousarray(slots, dtype=float),
-                              np.asarray(u, float), np.asarray(v, float), bool(squared), float(tol), rows, keep)
-
-
-class _LiftedQueries:
-    """The 4-D queries of one problem, remembering the last: solves after a warm start only ever
-    lower slot labels, and lowering ``v`` can only raise ``K_ij - v_j``, so the last query's
-    per-row minimum stays a lower bound. A row whose bound already clears its label needs no new
-    query; only the others are queried again (exactly, at the new labels)."""
-
-    def __init__(self, p_c, s_c):
-        self.p_c, self.s_c, self.last = p_c, s_c, None
-
-    def best(self, v, keep, rows=None):
-        index, reduced = _lifted_best(self.p_c, self.s_c, v, keep, rows)
-        if rows is None:
-            self.last = (v.copy(), reduced[:, 0].copy())
-        return index, reduced
-
-    def violators(self, u, v, tol, keep):
-        """(rows, cols) of pairs with ``K_ij - u_i - v_j < -tol`` among each drone's ``keep`` most violated."""
-        rows = None
-        if self.last is not None and bool(np.all(v <= self.last[0])):
-            rows = np.nonzero(self.last[1] - u < -tol)[0]  # the bound does not clear these
-            if rows.size == 0:
-                return rows, rows
-        index, reduced = self.best(v, keep, rows)
-        bad = reduced - (u if rows is None else u[rows])[:, None] < -tol
-        hit = np.nonzero(bad)[0]
-        return (hit if rows is None else rows[hit]), index[bad]
-
-
 def _unique_sorted(keys):
     """Sorted distinct values of an int64 array (a sort and a mask: faster than np.unique here)."""
     keys = np.sort(keys)
@@ -247,21 +122,6 @@ def _not_in(keys, sorted_set):
     at = np.searchsorted(sorted_set, keys)
     at = np.minimum(at, max(sorted_set.size - 1, 0))
     return keys[sorted_set[at] != keys] if sorted_set.size else keys
-
-
-def _lifted_best(p_c, s_c, v, keep, rows=None):
-    """For each drone (of ``rows``, default all) its ``keep`` slots of smallest ``K_ij - v_j``
-    (centred squared kernel), by one 4-D nearest-neighbour query; returns (indices (R, keep),
-    those values ``K_ij - v_j``)."""
-    weight = np.einsum("ij,ij->i", s_c, s_c) + v
-    top = weight.max()
-    lifted = np.column_stack([s_c, np.sqrt(np.maximum(top - weight, 0.0))])
-    p_c = p_c if rows is None else p_c[rows]
-    query = np.column_stack([p_c, np.zeros(p_c.shape[0])])
-    keep = min(keep, s_c.shape[0])
-    distance, index = cKDTree(lifted).query(query, k=keep, workers=-1)
-    distance, index = distance.reshape(-1, keep), index.reshape(-1, keep)
-    return index, distance**2 - top - np.einsum("ij,ij->i", p_c, p_c)[:, None]
 
 
 def _objective_costs(objective, a, b):
@@ -313,7 +173,7 @@ def _cold_pairs(positions, slots, objective, p_c, s_c, col_term, k):
         squared = objective is Objective.SUM_SQUARED
         state = (np.full(n, -1, dtype=np.int64), labels - col_term if squared else labels)
         if squared:  # the edges each drone prefers at the coarse prices
-            best, _ = _lifted_best(p_c, s_c, state[1], k)
+            best, _ = lifted_best(p_c, s_c, state[1], k)
             parts_r.append(np.repeat(np.arange(n), best.shape[1]))
             parts_c.append(best.reshape(-1))
     return _unique_sorted(np.concatenate(parts_r) * n + np.concatenate(parts_c)), state, kth
@@ -372,7 +232,7 @@ def solve_geometric(positions, slots, objective, warm=None, k=CANDIDATES_PER_POI
     n = positions.shape[0]
     squared = objective is Objective.SUM_SQUARED
     p_c, s_c, row_term, col_term = centred_terms(positions, slots)
-    lifted = _LiftedQueries(p_c, s_c)
+    lifted = LiftedQueries(p_c, s_c)
     if warm is None:
         pairs, state, kth = _cold_pairs(positions, slots, objective, p_c, s_c, col_term, k)
     else:
@@ -399,7 +259,7 @@ def solve_geometric(positions, slots, objective, warm=None, k=CANDIDATES_PER_POI
         if squared:
             bad_rows, bad_cols = lifted.violators(u, v, tol, keep)
         else:
-            bad_rows, bad_cols = _distance_violators(local_p, local_s, u, v, kth, tol, keep)
+            bad_rows, bad_cols = distance_violators(local_p, local_s, u, v, kth, tol, keep)
         if bad_rows.size == 0:
             break
         if NEIGHBOUR_PARTNERS and (warm is None or not squared or round_index >= 1):
