@@ -37,12 +37,10 @@ def _progress(total, initial, enabled):
     return tqdm(total=total, initial=initial, unit="run", desc="sweep")
 
 
-def _finish(plan, store, skipped, ran):
-    ids = [spec.run_id for spec in plan.runs()]
-    path = store.consolidate(ids)
-    table = store.table(ids)
+def _finish(specs, store, skipped, ran):
+    path, table = store.consolidate([spec.run_id for spec in specs])
     failed = 0 if table.num_rows == 0 else sum(e is not None for e in table.column("error").to_pylist())
-    return SweepOutcome(len(ids), skipped, ran, failed, path)
+    return SweepOutcome(len(specs), skipped, ran, failed, path)
 
 
 def execute(plan: SweepPlan, out_dir, *, scheduler: str | None = None, workers: int | None = None,
@@ -67,7 +65,7 @@ def execute(plan: SweepPlan, out_dir, *, scheduler: str | None = None, workers: 
     skipped = len(specs) - len(todo)
     ran = []
     if not todo:
-        return _finish(plan, store, skipped, ran)
+        return _finish(specs, store, skipped, ran)
     keep_dir = str((store.out / "runs").resolve()) if keep_runs else None
     cluster, own_client = None, client is None
     if own_client and scheduler is None:
@@ -93,7 +91,7 @@ def execute(plan: SweepPlan, out_dir, *, scheduler: str | None = None, workers: 
             client.close()
         if cluster is not None:
             cluster.close()
-    return _finish(plan, store, skipped, ran)
+    return _finish(specs, store, skipped, ran)
 
 
 def execute_serial(plan: SweepPlan, out_dir, *, keep_runs: bool = False, progress: bool = False) -> SweepOutcome:
@@ -114,4 +112,4 @@ def execute_serial(plan: SweepPlan, out_dir, *, keep_runs: bool = False, progres
             bar.update(1)
     if bar is not None:
         bar.close()
-    return _finish(plan, store, len(specs) - len(todo), ran)
+    return _finish(specs, store, len(specs) - len(todo), ran)

@@ -52,19 +52,21 @@ class RowStore:
             return pa.table({})
         return pa.concat_tables(tables, promote_options="permissive")
 
-    def consolidate(self, run_ids) -> Path:
+    def consolidate(self, run_ids):
+        """Write ``results.parquet`` (the rows of ``run_ids`` in that order); returns (path, table)."""
         import pyarrow.parquet as pq
 
         path = self.out / "results.parquet"
+        table = self.table(run_ids)
         fd, temporary = tempfile.mkstemp(dir=self.out, prefix=".results.", suffix=".tmp")
         os.close(fd)
         try:
-            pq.write_table(self.table(run_ids), temporary)
+            pq.write_table(table, temporary)
             os.replace(temporary, path)
         finally:
             if os.path.exists(temporary):
                 os.unlink(temporary)
-        return path
+        return path, table
 
     def write_plan(self, plan) -> None:
         data = {"scenario": plan.scenario, "seeds": list(plan.seeds), "grid": [[k, list(v)] for k, v in plan.grid],
