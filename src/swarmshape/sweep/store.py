@@ -9,9 +9,9 @@ twice (its id is its file name), and a restart sees exactly which runs are missi
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 from pathlib import Path
+
+from ..io import write_atomic
 
 __all__ = ["RowStore"]
 
@@ -30,23 +30,15 @@ class RowStore:
         import pyarrow.parquet as pq
 
         table = pa.Table.from_pylist([row])
-        path = self.rows_dir / f"{row['run_id']}.parquet"
-        fd, temporary = tempfile.mkstemp(dir=self.rows_dir, prefix=f".{row['run_id']}.", suffix=".tmp")
-        os.close(fd)
-        try:
-            pq.write_table(table, temporary)
-            os.replace(temporary, path)
-        finally:
-            if os.path.exists(temporary):
-                os.unlink(temporary)
-        return path
+        return write_atomic(self.rows_dir / f"{row['run_id']}.parquet", lambda handle: pq.write_table(table, handle))
 
     def table(self, run_ids=None):
         """The rows (of ``run_ids``, in that order, if given) as one pyarrow Table."""
         import pyarrow as pa
         import pyarrow.parquet as pq
 
-        ids = sorted(self.done_ids()) if run_ids is None else [i for i in run_ids if i in self.done_ids()]
+        done = self.done_ids()
+        ids = sorted(done) if run_ids is None else [i for i in run_ids if i in done]
         tables = [pq.read_table(self.rows_dir / f"{i}.parquet") for i in ids]
         if not tables:
             return pa.table({})
@@ -56,19 +48,12 @@ class RowStore:
         """Write ``results.parquet`` (the rows of ``run_ids`` in that order); returns (path, table)."""
         import pyarrow.parquet as pq
 
-        path = self.out / "results.parquet"
         table = self.table(run_ids)
-        fd, temporary = tempfile.mkstemp(dir=self.out, prefix=".results.", suffix=".tmp")
-        os.close(fd)
-        try:
-            pq.write_table(table, temporary)
-            os.replace(temporary, path)
-        finally:
-            if os.path.exists(temporary):
-                os.unlink(temporary)
+        path = write_atomic(self.out / "results.parquet", lambda handle: pq.write_table(table, handle))
         return path, table
 
     def write_plan(self, plan) -> None:
         data = {"scenario": plan.scenario, "seeds": list(plan.seeds), "grid": [[k, list(v)] for k, v in plan.grid],
                 "overrides": list(plan.overrides), "label": plan.label}
-        (self.out / "sweep.json").write_text(json.dumps(data, indent=2) + "\n")
+        text = (json.dumps(data, indent=2) + "\n").encode()
+        write_atomic(self.out / "sweep.json", lambda handle: handle.write(text))
