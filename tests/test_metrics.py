@@ -5,7 +5,8 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from swarmshape.metrics import phase_metrics, settle_time, tracked_follower
+import swarmshape.metrics as metrics
+from swarmshape.metrics import phase_metrics, settle_time, steady_error, tracked_follower, worst_slot_distance
 
 
 def test_settle_time_cases():
@@ -31,7 +32,7 @@ def hand_made_result():
     position[:, 2, 2] = [0.5, 0.5, 2.5, 0.5, 0.5]
     scenario = SimpleNamespace(tolerance_m=1.0, tracked_follower=1)
     return SimpleNamespace(time=time, position=position, slot_position=slot, scenario=scenario,
-                           phases=[("v", 0.0), ("lines", 2.0)])
+                           slot_distance=np.linalg.norm(position - slot, axis=2), phases=[("v", 0.0), ("lines", 2.0)])
 
 
 def test_phase_metrics_on_hand_made_history():
@@ -50,3 +51,26 @@ def test_tracked_follower_per_axis():
     assert tracked["convergence_s"][1] == pytest.approx(1.0)
     assert tracked["convergence_s"][2] == 0.0
     assert tracked["convergence_s"][0] is None  # first phase ends with 3 m on x
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_block_by_block_figures_equal_the_whole_array_ones(monkeypatch, seed):
+    """A streamed recording is read in blocks of frames: the figures (worst per frame, the exact
+    95th percentile from two histogram passes, mean, max) must equal the one-block computation."""
+    rng = np.random.default_rng(seed)
+    frames, drones = 37, 11
+    distance = rng.exponential(2.0, (frames, drones))
+    distance[rng.random((frames, drones)) < 0.1] = np.nan
+    distance[5, 3] = distance[6, 4] = 1.2345  # ties
+    result = SimpleNamespace(time=np.arange(frames) * 0.5, slot_distance=distance)
+    phases = [{"start_s": 0.0, "assembled_s": 3.0}]
+    whole_worst, whole = worst_slot_distance(result), steady_error(result, phases)
+    monkeypatch.setattr(metrics, "BLOCK_VALUES", 3 * drones * 4)  # blocks of 4 frames
+    assert len(metrics.frame_blocks(result)) == 10
+    np.testing.assert_array_equal(worst_slot_distance(result), whole_worst)
+    blocks = steady_error(result, phases)
+    kept = distance[result.time >= 3.0]
+    kept = kept[~np.isnan(kept)]
+    assert blocks["p95_m"] == whole["p95_m"] == np.percentile(kept, 95)
+    assert blocks["max_m"] == whole["max_m"] == kept.max()
+    assert blocks["mean_m"] == pytest.approx(whole["mean_m"], rel=1e-12)

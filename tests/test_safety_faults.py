@@ -35,7 +35,8 @@ def test_monitor_finds_hand_made_near_miss_with_time_pair_and_place():
     assert report["closest_pair"] == [2, 3]
     assert report["close_pairs"] == 1
     pair = report["closest_pairs"][0]
-    assert pair["drones"] == [2, 3] and pair["first_at_s"] == pytest.approx(4.8)
+    # continuously checked: the exact moment the gap 100 - 20 t first reached sqrt(5.5² - 3²), not a sample
+    assert pair["drones"] == [2, 3] and pair["first_at_s"] == pytest.approx((100 - math.sqrt(5.5**2 - 9)) / 20, abs=1e-9)
     np.testing.assert_allclose(pair["where_m"], [0.0, 0.5, 10.0])
     assert report["checks"] == {"separation": False, "speed": True, "altitude_floor": True}
     assert not report["passed"]
@@ -55,10 +56,12 @@ def test_monitor_kd_tree_path_agrees_with_all_pairs(monkeypatch):
     monkeypatch.setattr(safety, "cKDTree", lambda points: tree_calls.append(len(points)) or real_tree(points))
     large = SafetyMonitor(n, SafetyLimits(4.0))
     large.update(0.0, position, np.zeros((n, 3)), np.zeros((n, 3)), active)
+    large.report()  # closes the interval: the separation check runs
     assert tree_calls == [n - 1]  # the k-d tree path ran, on the active drones only
     monkeypatch.setattr(safety, "PDIST_MAX_DRONES", 10 * n)  # same input through the all-pairs kernel
     small = SafetyMonitor(n, SafetyLimits(4.0))
     small.update(0.0, position, np.zeros((n, 3)), np.zeros((n, 3)), active)
+    small.report()
     assert tree_calls == [n - 1]
     assert large.min_separation_m == pytest.approx(small.min_separation_m)
     assert large.closest_pair == small.closest_pair == (7, 8)

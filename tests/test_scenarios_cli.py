@@ -21,15 +21,19 @@ def test_builtin_scenarios_exist():
     assert {p.name for p in builtin_scenarios().values()} <= {p.name for p in SCENARIO_FILES}
 
 
+SMALLER = {"show16k.toml": ["swarm.n_drones=400", "formations.grid.columns=20"]}  # the full size is benchmarked
+
+
 @pytest.mark.parametrize("path", SCENARIO_FILES, ids=lambda p: p.name)
 def test_every_scenario_file_runs_a_few_steps(path):
-    scenario = load_scenario(path, ["duration_s=0.5"])
+    scenario = load_scenario(path, ["duration_s=0.5"] + SMALLER.get(path.name, []))
     result = simulate(scenario)
-    assert result.position.shape == (6, scenario.swarm.n_drones, 3)
+    frames = int(round(0.5 / scenario.record_period_s)) + 1
+    assert result.position.shape == (frames, scenario.swarm.n_drones, 3)
     assert np.isfinite(result.position).all()
     summary = result.summary()
     assert summary["n_drones"] == scenario.swarm.n_drones
-    assert summary["assignment_solves"] == 11  # every 0.05 s, t = 0 included
+    assert summary["assignment_solves"] == int(round(0.5 / scenario.control_period_s)) + 1  # t = 0 included
 
 
 def test_same_seed_identical_summary_and_trajectories(tmp_path):

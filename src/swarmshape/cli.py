@@ -25,6 +25,9 @@ def _parser() -> argparse.ArgumentParser:
                      help="override a scenario value, e.g. --set control.law=paper (repeatable)")
     run.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     run.add_argument("--quiet", action="store_true", help="no progress bar")
+    run.add_argument("--record", choices=("auto", "memory", "stream"), default="auto",
+                     help="histories in memory (float64; .npz + .csv) or streamed to trajectories.h5 (float32; "
+                          "+ .parquet); auto streams from 2,000 drones or a history above 256 MB")
     check = sub.add_parser("check", help="print the safety report of a finished run (exit 1 if a limit failed)")
     check.add_argument("out", type=Path, help="a run's output folder (holding summary.json)")
     forms = sub.add_parser("formations", help="draw every formation template to a PNG")
@@ -85,8 +88,13 @@ def _run(args) -> int:
                    bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.1f}/{total:.0f} sim s [{elapsed}<{remaining}]")
     progress = None if bar is None else (lambda done, total: bar.update(done - bar.n))
     status = 0
+    recorder = None
+    if _streams(args.record, scenario):
+        from .recorder import StreamRecorder
+
+        recorder = lambda frames, drones: StreamRecorder(out / "trajectories.h5", frames, drones)  # noqa: E731
     try:
-        result = simulate(scenario, progress=progress)
+        result = simulate(scenario, progress=progress, recorder=recorder)
     except SimulationError as error:
         print(f"swarmshape: {args.scenario}: {error}; writing what was simulated", file=sys.stderr)
         result, status = error.partial, (130 if error.interrupted else 1)
@@ -98,14 +106,28 @@ def _run(args) -> int:
             bar.close()
     summary = result.summary()
     write_summary(summary, out)
-    write_trajectories(result, out)
+    written = write_trajectories(result, out)
     if not args.no_figures and result.time.size > 1:
         from .plotting import save_figures
 
         save_figures(result, out)
     print(_summary_table(summary))
-    print(f"wrote {out}/summary.json, trajectories.npz/.csv" + ("" if args.no_figures else ", figures (*.png)"))
+    tables = f"{out}/summary.json, " + ", ".join(Path(p).name for p in written)
+    print(f"wrote {tables}" + ("" if args.no_figures else ", figures (*.png)"))
     return status
+
+
+STREAM_MIN_DRONES = 2000
+STREAM_MIN_BYTES = 256 << 20
+
+
+def _streams(choice: str, scenario) -> bool:
+    """Whether ``run --record choice`` streams: auto does from ``STREAM_MIN_DRONES`` drones or when
+    the in-memory history (152 bytes per drone and frame) would pass ``STREAM_MIN_BYTES``."""
+    if choice != "auto":
+        return choice == "stream"
+    frames = int(round(scenario.duration_s / scenario.record_period_s)) + 1
+    return scenario.swarm.n_drones >= STREAM_MIN_DRONES or 152 * frames * scenario.swarm.n_drones > STREAM_MIN_BYTES
 
 
 def _formations(args) -> int:

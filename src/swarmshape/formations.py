@@ -161,6 +161,40 @@ def sphere_formation(n_slots: int, *, radius_m: float = 200.0) -> Formation:
     return Formation("sphere", offsets)
 
 
+def _torus_rings(radius_m, tube_radius_m, spacing_m):
+    """Points on the torus in rings around the tube, rings ``spacing · √3/2`` apart along it and
+    points ``spacing`` apart along each ring, alternate rings shifted by half (a hexagonal pattern)."""
+    n_rings = max(3, int(round(2 * np.pi * tube_radius_m / (spacing_m * 3 ** 0.5 / 2))))
+    points = []
+    for i, tube in enumerate(2 * np.pi * np.arange(n_rings) / n_rings):
+        spoke = radius_m + tube_radius_m * np.cos(tube)
+        count = max(1, int(np.floor(2 * np.pi * spoke / spacing_m)))
+        ring = 2 * np.pi * (np.arange(count) + 0.5 * (i % 2)) / count
+        points.append(np.stack([spoke * np.cos(ring), spoke * np.sin(ring),
+                                np.full(count, tube_radius_m * np.sin(tube))], axis=1))
+    return np.vstack(points)
+
+
+def torus_formation(n_slots: int, *, radius_m: float = 200.0, tube_radius_m: float = 50.0) -> Formation:
+    """A torus around the leader (axis vertical): ring radius ``radius_m``, tube radius
+    ``tube_radius_m`` (< ``radius_m``), points spread evenly over its surface on a near-hexagonal
+    pattern of rings around the tube; the spacing is the largest that gives ``n_slots`` points
+    (the few extra ones are dropped evenly)."""
+    n_slots = _count(n_slots, "n_slots")
+    radius_m = _positive(radius_m, "radius_m")
+    tube_radius_m = _positive(tube_radius_m, "tube_radius_m")
+    if tube_radius_m >= radius_m:
+        raise ValueError(f"tube_radius_m: must be smaller than radius_m ({radius_m}), got {tube_radius_m}")
+    area = 4 * np.pi ** 2 * radius_m * tube_radius_m
+    spacing = (area / n_slots / (3 ** 0.5 / 2)) ** 0.5
+    points = _torus_rings(radius_m, tube_radius_m, spacing)
+    while points.shape[0] < n_slots:
+        spacing *= 0.995
+        points = _torus_rings(radius_m, tube_radius_m, spacing)
+    keep = np.round(np.linspace(0, points.shape[0] - 1, n_slots)).astype(int)
+    return Formation("torus", points[np.unique(keep)])
+
+
 def custom_formation(offsets, *, name: str = "custom") -> Formation:
     """Any ``(M, 3)`` offsets (m, formation frame), e.g. read from a CSV by :mod:`swarmshape.io`."""
     array = np.asarray(offsets, dtype=np.float64)

@@ -1,4 +1,9 @@
-"""Pure functions of a :class:`~swarmshape.simulation.SimResult`: errors, convergence, the summary."""
+"""Pure functions of a :class:`~swarmshape.simulation.SimResult`: errors, convergence, the summary.
+
+Every figure is computed over blocks of frames (:func:`frame_blocks`), so a streamed 16,000-drone
+recording is read a few megabytes at a time, never loaded whole; an in-memory run of the paper's
+size is one block, computed exactly as before.
+"""
 
 from __future__ import annotations
 
@@ -6,12 +11,52 @@ import math
 
 import numpy as np
 
-__all__ = ["slot_error", "settle_time", "phase_metrics", "tracked_follower", "summarize"]
+__all__ = ["slot_error", "frame_blocks", "worst_slot_distance", "median_slot_distance", "settle_time",
+           "phase_metrics", "tracked_follower", "summarize"]
+
+BLOCK_VALUES = 1 << 22  # values per block of frames (32 MB of float64)
+
+
+def frame_blocks(result, values_per_frame: int | None = None):
+    """Slices of frame indices covering the run, each holding at most ``BLOCK_VALUES`` values."""
+    n_frames = int(result.time.shape[0])
+    per_frame = values_per_frame or max(1, int(result.slot_distance.shape[1]) * 3)
+    size = max(1, BLOCK_VALUES // per_frame)
+    return [slice(start, min(start + size, n_frames)) for start in range(0, n_frames, size)] or [slice(0, 0)]
+
+
+def worst_slot_distance(result) -> np.ndarray:
+    """(T,) — m: the largest distance of a drone to its slot per frame (0 when no drone has one)."""
+    parts = []
+    for block in frame_blocks(result):
+        distance = np.asarray(result.slot_distance[block], dtype=float)
+        parts.append(np.where(np.isnan(distance), 0.0, distance).max(axis=1, initial=0.0))
+    return np.concatenate(parts)
+
+
+def median_slot_distance(result) -> np.ndarray:
+    """(T,) — m: the median distance to the slot over the drones with one (NaN: none)."""
+    parts = []
+    for block in frame_blocks(result):
+        distance = np.asarray(result.slot_distance[block], dtype=float)
+        with np.errstate(all="ignore"):
+            parts.append(np.full(distance.shape[0], np.nan) if distance.shape[1] == 0 or np.isnan(distance).all()
+                         else _nanmedian_rows(distance))
+    return np.concatenate(parts)
+
+
+def _nanmedian_rows(distance):
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        return np.nanmedian(distance, axis=1)
 
 
 def slot_error(result) -> np.ndarray:
-    """(T, N, 3) — m, world frame: each drone's position minus its slot's (NaN without a slot)."""
-    return result.position - result.slot_position
+    """(T, N, 3) — m, world frame: each drone's position minus its slot's (NaN without a slot).
+    Loads the whole history: for small runs and tests; the metrics below read blocks."""
+    return np.asarray(result.position) - np.asarray(result.slot_position)
 
 
 def settle_time(time: np.ndarray, error: np.ndarray, tolerance: float) -> float | None:
@@ -33,15 +78,14 @@ def settle_time(time: np.ndarray, error: np.ndarray, tolerance: float) -> float 
 def phase_metrics(result) -> list[dict]:
     """One dict per formation phase: ``formation, start_s, assembled_s, max_error_after_assembly_m``."""
     tolerance = result.scenario.tolerance_m
-    distance = np.linalg.norm(slot_error(result), axis=2)  # NaN for drones without a slot
+    worst_all = worst_slot_distance(result)
     phases = []
     for k, (name, start) in enumerate(result.phases):
         end = result.phases[k + 1][1] if k + 1 < len(result.phases) else math.inf
         frames = np.nonzero((result.time >= start - 1e-9) & (result.time < end - 1e-9))[0]
         if frames.size == 0:
             continue
-        with_slot = ~np.isnan(distance[frames])
-        worst = np.where(with_slot, distance[frames], 0.0).max(axis=1)
+        worst = worst_all[frames]
         assembled = settle_time(result.time[frames], worst, tolerance)
         after = worst[result.time[frames] - result.time[frames[0]] >= assembled - 1e-9] if assembled is not None else []
         phases.append({
@@ -58,8 +102,8 @@ def tracked_follower(result) -> dict:
     """The paper's Figure 5: one follower's error per axis, within the first phase."""
     drone = result.scenario.tracked_follower
     end = result.phases[1][1] if len(result.phases) > 1 else math.inf
-    frames = result.time < end - 1e-9
-    error = slot_error(result)[frames, drone]
+    frames = np.asarray(result.time) < end - 1e-9
+    error = (np.asarray(result.position[:, drone], dtype=float) - np.asarray(result.slot_position[:, drone], dtype=float))[frames]
     convergence = [settle_time(result.time[frames], error[:, axis], result.scenario.tolerance_m) for axis in range(3)]
     return {
         "id": int(drone),
@@ -89,13 +133,49 @@ def fault_recovery(result, phases: list[dict]) -> list[dict]:
 
 def steady_error(result, phases: list[dict]) -> dict:
     """Followers' distance to their slots (m) after the first phase assembled: mean, p95, max."""
-    distance = np.linalg.norm(slot_error(result), axis=2)
     first = phases[0]["assembled_s"] if phases else None
-    frames = result.time >= (first if first is not None else 0.0) + (phases[0]["start_s"] if phases else 0.0)
-    values = distance[frames][~np.isnan(distance[frames])]
-    if values.size == 0:
+    after = np.asarray(result.time) >= (first if first is not None else 0.0) + (phases[0]["start_s"] if phases else 0.0)
+    blocks = [b for b in frame_blocks(result) if after[b].any()]
+
+    def values(block):
+        distance = np.asarray(result.slot_distance[block], dtype=float)[after[block]]
+        return distance[~np.isnan(distance)]
+
+    if len(blocks) == 1:  # the whole selection fits one block: exactly numpy's figures
+        v = values(blocks[0])
+        if v.size == 0:
+            return {"mean_m": None, "p95_m": None, "max_m": None}
+        return {"mean_m": float(v.mean()), "p95_m": float(np.percentile(v, 95)), "max_m": float(v.max())}
+    count, total, low, high = 0, 0.0, math.inf, -math.inf
+    for block in blocks:
+        v = values(block)
+        if v.size:
+            count, total = count + v.size, total + float(v.sum())
+            low, high = min(low, float(v.min())), max(high, float(v.max()))
+    if count == 0:
         return {"mean_m": None, "p95_m": None, "max_m": None}
-    return {"mean_m": float(values.mean()), "p95_m": float(np.percentile(values, 95)), "max_m": float(values.max())}
+    return {"mean_m": total / count, "p95_m": _percentile_blocks(blocks, values, count, low, high, 95),
+            "max_m": high}
+
+
+def _percentile_blocks(blocks, values, count, low, high, q):
+    """numpy's (linear) ``q``-th percentile of values spread over blocks, exactly, in two passes:
+    a histogram finds the bins holding the two ranks needed, then only those values are kept."""
+    position = (count - 1) * q / 100
+    ranks = sorted({int(math.floor(position)), int(math.ceil(position))})
+    edges = np.linspace(low, high, 4097) if high > low else np.array([low, low + 1.0])
+    counts = sum(np.histogram(values(b), bins=edges)[0] for b in blocks)
+    before = np.concatenate([[0], np.cumsum(counts)])
+    picked = {}
+    for rank in ranks:
+        k = int(np.searchsorted(before, rank, side="right")) - 1
+        lo_edge, hi_edge = edges[k], edges[k + 1]
+        last = k == len(counts) - 1
+        inside = np.sort(np.concatenate([v[(v >= lo_edge) & ((v <= hi_edge) if last else (v < hi_edge))]
+                                         for v in map(values, blocks)]))
+        picked[rank] = float(inside[rank - before[k]])
+    below, above = picked[ranks[0]], picked[ranks[-1]]
+    return below + (above - below) * (position - math.floor(position))
 
 
 def summarize(result) -> dict:
@@ -136,7 +216,17 @@ def summarize(result) -> dict:
         "total_path_length_m": float(result.path_length_m[1:].sum()),
         "max_path_length_m": float(result.path_length_m[1:].max()),
         "actuators": result.actuators,
-        "max_thrust_n": float(np.linalg.norm(result.thrust, axis=2).max()) if result.time.size else 0.0,
+        "max_thrust_n": _max_norm(result, result.thrust),
         "max_speed_mps": float(safety["max_speed"]["value_mps"]),
         "wall_time_s": round(float(result.wall_time_s), 3),
     }
+
+
+def _max_norm(result, vectors) -> float:
+    """Largest ``|v|`` over every frame and drone of a (T, N, 3) history (0 for an empty run)."""
+    best = 0.0
+    for block in frame_blocks(result):
+        chunk = np.asarray(vectors[block], dtype=float)
+        if chunk.size:
+            best = max(best, float(np.linalg.norm(chunk, axis=2).max()))
+    return best

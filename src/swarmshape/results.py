@@ -1,4 +1,4 @@
-"""Results of a simulation: :class:`SimResult`, :class:`SimulationError`, preallocated histories."""
+"""Results of a simulation: :class:`SimResult`, :class:`SimulationError`."""
 
 from __future__ import annotations
 
@@ -9,12 +9,17 @@ import numpy as np
 from .leader import LeaderPlan
 from .scenario import Scenario
 
-__all__ = ["SimResult", "SimulationError", "History"]
+__all__ = ["SimResult", "SimulationError"]
 
 
 @dataclass(frozen=True, eq=False)
 class SimResult:
     """Histories of one run, recorded every ``scenario.record_period_s``.
+
+    The (T, ...) histories are numpy arrays (float64) for a run recorded in memory, or read-only
+    h5py datasets (float32) of ``trajectories.h5`` for a streamed run
+    (:mod:`swarmshape.recorder`): both slice the same way (``position[k]``, ``position[:, ids]``);
+    use ``np.asarray`` to load a whole streamed array.
 
     Attributes
     ----------
@@ -23,13 +28,15 @@ class SimResult:
     thrust : (T, N, 3) — N, world frame (includes m·g along z with gravity compensation)
     slot_of : (T, N) int — follower's slot in the active formation; -1 for leader, lost, spare
     slot_position : (T, N, 3) — m, world: the assigned slot *now*, a spare's parking place (NaN: none)
+    slot_distance : (T, N) — m, ``|position - slot_position|`` from the float64 state (NaN: none)
     leader_id : (T,) int — the drone leading (-1 while leaderless);  alive : (T, N) bool
     formation_index : (T,) int — index into ``formation_names`` of the active formation
     phases : list of (formation name, start_s) — a new phase at each formation change or fault
     faults, transitions : lists of dicts (see ``summary()``)
     slot_changes : (K, 4) float — rows ``(t_s, drone, old_slot, new_slot)`` after the first assignment
     assignment_solve_s : (S,) — wall seconds of each assignment solve
-    safety : dict — the safety monitor's report (checked every dt step)
+    safety : dict — the safety monitor's report (separation checked continuously, see
+        :mod:`swarmshape.safety`; speed, acceleration, altitude every dt step)
     close_pairs : (P, 2) int — distinct pairs that came closer than ``safety_distance_m``
     path_length_m : (N,) — m, distance flown by each drone
     rotor_speed_max : (T, N) — rad/s, each drone's fastest rotor for the command held then (NaN: not flying)
@@ -46,6 +53,7 @@ class SimResult:
     thrust: np.ndarray
     slot_of: np.ndarray
     slot_position: np.ndarray
+    slot_distance: np.ndarray
     leader_id: np.ndarray
     alive: np.ndarray
     formation_index: np.ndarray
@@ -63,6 +71,7 @@ class SimResult:
     wall_time_s: float = 0.0
     completed: bool = True
     stop_reason: str | None = None
+    recording: str | None = None  # path of trajectories.h5 for a streamed run, None in memory
     extra: dict = field(default_factory=dict)
 
     @property
@@ -86,33 +95,3 @@ class SimulationError(RuntimeError):
     def __init__(self, message: str, partial: SimResult | None = None, interrupted: bool = False):
         super().__init__(message)
         self.partial, self.interrupted = partial, interrupted
-
-
-class History:
-    """Preallocated histories, filled by frame index."""
-
-    def __init__(self, n_records: int, n: int):
-        self.arrays = {k: np.empty((n_records, n, 3)) for k in ("position", "velocity", "accel", "thrust", "slot_position")}
-        self.rotor_speed_max = np.empty((n_records, n))
-        self.slot_of = np.empty((n_records, n), dtype=np.int64)
-        self.alive = np.empty((n_records, n), dtype=bool)
-        self.time = np.empty(n_records)
-        self.leader_id = np.empty(n_records, dtype=np.int64)
-        self.formation = np.empty(n_records, dtype=np.int64)
-        self.count = 0
-
-    def record(self, t, position, velocity, accel, thrust, slot_of, slot_position, alive, leader, formation,
-               rotor_speed_max):
-        r = self.count
-        self.rotor_speed_max[r] = rotor_speed_max
-        self.time[r], self.leader_id[r], self.formation[r] = t, leader, formation
-        for key, value in (("position", position), ("velocity", velocity), ("accel", accel),
-                           ("thrust", thrust), ("slot_position", slot_position)):
-            self.arrays[key][r] = value
-        self.slot_of[r], self.alive[r] = slot_of, alive
-        self.count += 1
-
-    def trimmed(self):
-        c = self.count
-        return ({k: v[:c] for k, v in self.arrays.items()}, self.slot_of[:c], self.alive[:c], self.time[:c],
-                self.leader_id[:c], self.formation[:c], self.rotor_speed_max[:c])

@@ -1,10 +1,17 @@
 """Safety monitor: closest approach, close pairs, speed, acceleration and altitude limits.
 
 :class:`SafetyMonitor` is updated once per integration step with the whole swarm's ``(N, 3)``
-arrays. A drone with a non-finite position fails the separation check (it is reported with the
-first time it happened) and is left out of the distances, which NaN would otherwise hide. Distances come from a compiled all-pairs loop for small swarms and from a k-d tree
-(``scipy.spatial.cKDTree``) above ``PDIST_MAX_DRONES``; nothing loops over drones in Python
-except over the (rare) pairs that are actually closer than the safety distance.
+arrays; speed, acceleration and altitude are checked at each update. Separation is checked
+*continuously*: the updates are buffered and, once per interval (the simulation closes one every
+control period; ``report`` closes the last), the exact closest approach of every candidate pair
+along the piecewise-quadratic paths through the recorded states is found
+(:mod:`swarmshape.separation`), so a pair that touches between two samples is not missed.
+Candidate pairs: all pairs up to ``PDIST_MAX_DRONES`` drones, beyond that a k-d tree
+(``scipy.spatial.cKDTree``) query once per interval, O(N log N). Times are exact moments (the
+closest approach, the first crossing of the safety distance), not sample times.
+
+A drone with a non-finite position fails the separation check (it is reported with the first
+time it happened) and is left out of the distances, which NaN would otherwise hide.
 """
 
 from __future__ import annotations
@@ -13,50 +20,14 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
 from scipy.spatial import cKDTree
+
+from .separation import excursion_bound, interval_closest
 
 __all__ = ["SafetyLimits", "SafetyMonitor", "PDIST_MAX_DRONES"]
 
-PDIST_MAX_DRONES = 400  # above this, a k-d tree finds close pairs faster than all distances
-
-
-@njit(cache=True, inline="always")
-def _squared_gap(position, i, j):
-    dx = position[i, 0] - position[j, 0]
-    dy = position[i, 1] - position[j, 1]
-    dz = position[i, 2] - position[j, 2]
-    return dx * dx + dy * dy + dz * dz
-
-
-@njit(cache=True)
-def _all_pairs(position, safety):
-    """Closest pair and every pair closer than ``safety`` by checking all pairs (small swarms).
-
-    Returns ``(distance, i, j, close)`` with ``close`` a (P, 3) array of ``i, j, distance``. A
-    first pass finds the closest pair and counts the close ones (usually none), a second pass,
-    only when there are some, fills them in: no per-step allocation of all pair distances.
-    """
-    n = position.shape[0]
-    best, best_i, best_j = np.inf, -1, -1
-    count = 0
-    limit = safety * safety
-    for i in range(n):
-        for j in range(i + 1, n):
-            d2 = _squared_gap(position, i, j)
-            if d2 < best:
-                best, best_i, best_j = d2, i, j
-            if d2 < limit:
-                count += 1
-    close = np.empty((count, 3))
-    k = 0
-    for i in range(n if count else 0):
-        for j in range(i + 1, n):
-            d2 = _squared_gap(position, i, j)
-            if d2 < limit:
-                close[k, 0], close[k, 1], close[k, 2] = i, j, np.sqrt(d2)
-                k += 1
-    return np.sqrt(best), best_i, best_j, close
+PDIST_MAX_DRONES = 400  # above this, a k-d tree picks the candidate pairs instead of all pairs
+MAX_INTERVAL_STEPS = 64  # an interval is checked at least every this many updates
 
 
 @dataclass(frozen=True)
@@ -83,13 +54,16 @@ class SafetyMonitor:
         self.closest_pair = (-1, -1)
         self.pairs: dict[tuple[int, int], dict] = {}
         self.non_finite: dict | None = None  # first step with a non-finite position: time and drones
+        self._all_ids = np.arange(n)
+        self._samples: list = []  # (t, ids, position, velocity) of the open interval
+        self._triu = None
         self.worst = {"speed": (0.0, math.nan, -1), "accel": (0.0, math.nan, -1),
                       "low": (math.inf, math.nan, -1), "high": (-math.inf, math.nan, -1)}
 
     def update(self, t: float, position, velocity, accel, active=None):
         """Record one step. ``active`` (N,) bool selects the drones still flying (default all)."""
         if active is None:
-            ids = np.arange(self.n)
+            ids = self._all_ids
         else:
             ids = np.nonzero(active)[0]
             position, velocity, accel = position[ids], velocity[ids], accel[ids]
@@ -98,8 +72,7 @@ class SafetyMonitor:
             if self.non_finite is None:
                 self.non_finite = {"at_s": t, "drones": ids[~finite].tolist()}
             ids, position, velocity, accel = ids[finite], position[finite], velocity[finite], accel[finite]
-        if ids.size >= 2:
-            self._separation(t, position, ids)
+        self._buffer_sample(t, ids, position, velocity)
         self._extreme("speed", t, np.sqrt(np.einsum("ij,ij->i", velocity, velocity)), ids, np.argmax)
         self._extreme("accel", t, np.sqrt(np.einsum("ij,ij->i", accel, accel)), ids, np.argmax)
         self._extreme("low", t, position[:, 2], ids, np.argmin)
@@ -114,36 +87,103 @@ class SafetyMonitor:
         if better:
             self.worst[key] = (value, t, int(ids[k]))
 
-    def _separation(self, t, position, ids):
+    def _buffer_sample(self, t, ids, position, velocity):
+        """Add a sample to the open interval. A sample at the time of the last one replaces it
+        (the interval was ended there by :meth:`end_interval`, and the drones may have changed);
+        a change of the drones within an interval closes it for the drones of both first."""
+        samples = self._samples
+        if samples and samples[-1][0] == t:
+            samples.pop()
+        if samples and not np.array_equal(samples[0][1], ids):
+            both = np.intersect1d(samples[0][1], ids)
+            if both.size:
+                keep_old = np.isin(samples[0][1], both)
+                keep_new = np.isin(ids, both)
+                self._samples = [(ts, both, p[keep_old], v[keep_old]) for ts, _, p, v in samples]
+                self._samples.append((t, both, position[keep_new], velocity[keep_new]))
+                self.close_interval()
+            self._samples = []
+        self._samples.append((t, ids, np.array(position, float), np.array(velocity, float)))
+        if len(self._samples) > MAX_INTERVAL_STEPS:
+            self.close_interval()
+
+    def end_interval(self, t: float, position, velocity):
+        """End the open interval at ``t`` with the swarm's (N, 3) state then, for the drones the
+        interval holds, and check it (the simulation calls this at every control step, before a
+        fault may change who flies)."""
+        if self._samples and t > self._samples[-1][0]:
+            ids = self._samples[0][1]
+            self._samples.append((t, ids, np.array(position[ids], float), np.array(velocity[ids], float)))
+        self.close_interval()
+
+    def close_interval(self):
+        """Check the buffered interval's separation continuously; keep its last sample as the
+        next interval's first."""
+        samples = self._samples
+        if not samples:
+            return
+        ids = samples[0][1]
+        if ids.size >= 2:
+            self._separation(samples, ids)
+        self._samples = [samples[-1]]
+
+    def _separation(self, samples, ids):
         safety = self.limits.distance_m
-        if ids.size <= PDIST_MAX_DRONES:
-            closest, a, b, close = _all_pairs(np.ascontiguousarray(position), safety)
-            pair = (int(ids[a]), int(ids[b]))
-            found = ((ids[int(i)], ids[int(j)], d) for i, j, d in close)
-        else:
-            tree = cKDTree(position)
-            nearest, index = tree.query(position, k=2)
-            k = int(np.argmin(nearest[:, 1]))
-            closest, pair = float(nearest[k, 1]), tuple(sorted((int(ids[k]), int(ids[index[k, 1]]))))
-            local = tree.query_pairs(safety, output_type="ndarray") if closest < safety else np.empty((0, 2), int)
-            gaps = np.linalg.norm(position[local[:, 0]] - position[local[:, 1]], axis=1) if local.size else []
-            found = ((ids[a], ids[b], d) for (a, b), d in zip(local, gaps))
-        if closest < self.min_separation_m:
-            self.min_separation_m, self.min_separation_at_s, self.closest_pair = closest, t, pair
-        found = list(found)
-        lookup = {int(d): k for k, d in enumerate(ids)} if found and ids.size != self.n else None
-        for a, b, gap in found:
-            a, b = int(min(a, b)), int(max(a, b))
-            record = self.pairs.get((a, b))
-            if record is None or gap < record["min_distance_m"]:
-                la, lb = (a, b) if lookup is None else (lookup[a], lookup[b])
-                where = ((position[la] + position[lb]) / 2).tolist()
-                first = t if record is None else record["first_at_s"]
-                self.pairs[(a, b)] = {"drones": [a, b], "first_at_s": first, "min_distance_m": float(gap),
-                                      "min_at_s": t, "where_m": where}
+        times = np.array([s[0] for s in samples])
+        positions = np.stack([s[2] for s in samples])
+        velocities = np.stack([s[3] for s in samples[:-1]]) if len(samples) > 1 else np.zeros((0, ids.size, 3))
+        dts = np.diff(times)
+        if dts.size == 0:  # one sample: a point check, as a degenerate step of zero motion
+            positions, velocities, dts = np.stack([positions[0], positions[0]]), np.zeros((1, ids.size, 3)), np.ones(1)
+            times = np.array([times[0], times[0] + 1.0])
+        pairs = self._candidates(positions, velocities, dts, ids.size)
+        if pairs.shape[0] == 0:
+            return
+        best, a, b, step, tau, close = interval_closest(positions, velocities, dts, pairs, safety, self.min_separation_m)
+        if a >= 0 and best < self.min_separation_m:
+            when = times[step] + min(tau, times[step + 1] - times[step]) if len(samples) > 1 else times[0]
+            self.min_separation_m, self.min_separation_at_s = float(best), float(when)
+            self.closest_pair = tuple(sorted((int(ids[a]), int(ids[b]))))
+        for i, j, gap, step_min, tau_min, step_first, tau_first, _ in close:
+            self._close_pair(samples, ids, positions, velocities, dts, times, int(i), int(j), float(gap),
+                             int(step_min), float(tau_min), int(step_first), float(tau_first))
+
+    def _candidates(self, positions, velocities, dts, n):
+        if n <= PDIST_MAX_DRONES:
+            if self._triu is None or self._triu[0] != n:
+                self._triu = (n, np.column_stack(np.triu_indices(n, 1)).astype(np.int64))
+            return self._triu[1]
+        start = positions[0]
+        tree = cKDTree(start)
+        reach = float(excursion_bound(positions, velocities, dts).max()) if dts.size else 0.0
+        threshold = max(self.limits.distance_m, self.min_separation_m)
+        if not np.isfinite(threshold):  # nothing measured yet: the nearest neighbours bound it
+            threshold = max(self.limits.distance_m, float(tree.query(start, k=2)[0][:, 1].min()))
+        return tree.query_pairs(threshold + 2 * reach + 1e-9, output_type="ndarray").astype(np.int64)
+
+    def _close_pair(self, samples, ids, positions, velocities, dts, times, i, j, gap, step_min, tau_min,
+                    step_first, tau_first):
+        a, b = int(ids[i]), int(ids[j])
+        key = (min(a, b), max(a, b))
+
+        def where(step, tau):
+            point = lambda k: positions[step, k] + velocities[step, k] * tau + 0.5 * tau * tau * (  # noqa: E731
+                2 * (positions[step + 1, k] - positions[step, k] - velocities[step, k] * dts[step]) / dts[step] ** 2)
+            return ((point(i) + point(j)) / 2).tolist()
+
+        single = len(samples) == 1
+        at_min = times[0] if single else times[step_min] + tau_min
+        first = times[0] if single else times[step_first] + tau_first
+        record = self.pairs.get(key)
+        if record is None or gap < record["min_distance_m"]:
+            self.pairs[key] = {"drones": list(key), "first_at_s": float(first) if record is None else record["first_at_s"],
+                               "min_distance_m": gap, "min_at_s": float(at_min),
+                               "where_m": where(step_min, 0.0 if single else tau_min)}
 
     def report(self) -> dict:
-        """The ``safety`` section of ``summary.json``: figures, and pass/fail per limit."""
+        """The ``safety`` section of ``summary.json``: figures, and pass/fail per limit (closes
+        the open interval first)."""
+        self.close_interval()
         limits = self.limits
         speed, accel, low, high = (self.worst[k] for k in ("speed", "accel", "low", "high"))
         checks = {"separation": self.min_separation_m >= limits.distance_m and self.non_finite is None}
@@ -173,4 +213,5 @@ class SafetyMonitor:
         }
 
     def close_pairs(self) -> np.ndarray:
+        self.close_interval()
         return np.array(sorted(self.pairs), dtype=np.int64).reshape(-1, 2)

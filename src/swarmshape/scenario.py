@@ -24,7 +24,7 @@ __all__ = ["Scenario", "ScenarioError", "load_scenario", "builtin_scenarios", "r
 _PACKAGE = Path(__file__).resolve().parent
 SCENARIO_DIR = next((d for d in (_PACKAGE / "scenarios", _PACKAGE.parents[1] / "scenarios") if d.is_dir()),
                     _PACKAGE / "scenarios")
-BUILTIN = {"exp1": "exp1-v-formation.toml", "exp2": "exp2-circle-to-lines.toml"}
+BUILTIN = {"exp1": "exp1-v-formation.toml", "exp2": "exp2-circle-to-lines.toml", "show16k": "show16k.toml"}
 
 Positive = Annotated[float, Field(gt=0, allow_inf_nan=False)]
 NonNegative = Annotated[float, Field(ge=0, allow_inf_nan=False)]
@@ -75,13 +75,14 @@ class LeaderConfig(_Model):
 
     @model_validator(mode="after")
     def _distinct(self):
-        if self.start_m == self.target_m:
-            raise ValueError("target_m must differ from start_m (the leader's speeds point along start -> target)")
+        if self.start_m == self.target_m and (self.start_speed_mps > 0 or self.target_speed_mps > 0):
+            raise ValueError("target_m must differ from start_m (the leader's speeds point along start -> target), "
+                             "or both speeds be 0 (a hovering leader, as in a show)")
         return self
 
 
 class FormationConfig(_Model):
-    shape: Literal["v", "circle", "lines", "grid", "sphere", "csv"]
+    shape: Literal["v", "circle", "lines", "grid", "sphere", "torus", "csv"]
     frame: Literal["heading", "world"] = "heading"
     yaw_deg: Finite = 0.0
     angle_deg: Annotated[float, Field(gt=0, lt=180, allow_inf_nan=False)] = 60.0
@@ -93,7 +94,12 @@ class FormationConfig(_Model):
     lines: Annotated[int, Field(ge=1, strict=True)] = 3
     line_spacing_m: Positive = 50.0
     columns: Annotated[int, Field(ge=1, strict=True)] = 10
+    tube_radius_m: Positive = 50.0  # torus: radius of the tube (radius_m is the ring's)
     path: str | None = None
+    #: place the template: "centre" moves its slots' centroid to the leader first, then every slot
+    #: is shifted by offset_m (m, formation frame) — e.g. a take-off grid on the ground below a leader
+    centre: bool = False
+    offset_m: Vector = [0.0, 0.0, 0.0]
 
     @model_validator(mode="after")
     def _csv_needs_path(self):
@@ -318,6 +324,16 @@ def make_formation(config: FormationConfig, n_slots: int, name: str = "formation
     followers the first rows are filled first, with fewer the extra followers are spares (no slot;
     the simulation parks them above the formation, and they take a slot when a drone is lost).
     """
+    formation = _template(config, n_slots, name)
+    if not config.centre and not any(config.offset_m):
+        return formation
+    from .formations import custom_formation
+
+    offsets = formation.offsets - (formation.offsets.mean(axis=0) if config.centre else 0.0) + config.offset_m
+    return custom_formation(offsets, name=formation.name)
+
+
+def _template(config: FormationConfig, n_slots: int, name: str):
     from . import formations as f
 
     if config.shape == "v":
@@ -333,6 +349,8 @@ def make_formation(config: FormationConfig, n_slots: int, name: str = "formation
         return f.grid_formation(n_slots, columns=config.columns, spacing_m=config.spacing_m)
     if config.shape == "sphere":
         return f.sphere_formation(n_slots, radius_m=config.radius_m)
+    if config.shape == "torus":
+        return f.torus_formation(n_slots, radius_m=config.radius_m, tube_radius_m=config.tube_radius_m)
     return f.custom_formation(read_points_csv(config.path, f"formations.{name}.path"), name=name)
 
 

@@ -29,38 +29,34 @@ import numpy as np
 from .actuators import GRAVITY_MPS2, ActuatorLog, QuadrotorParams, thrust_vector
 from .assignment import assign
 from .assigner import Assigner
-from .control import BrakingGains, VehicleParams, braking_law, paper_law
+from .control import BrakingGains, VehicleParams
 from .dynamics import SwarmState, step
-from .faults import LeaderLink, Wind, promote_follower, random_losses
-from .formations import custom_formation, heading_yaw, slot_positions, yaw_rotation
+from . import stages
+from .faults import LeaderLink, Wind
+from .formations import custom_formation, slot_positions
 from .leader import LeaderPlan, plan_leader
-from .results import History, SimResult, SimulationError
+from .recorder import MemoryRecorder
+from .results import SimResult, SimulationError
 from .safety import SafetyLimits, SafetyMonitor
 from .scenario import Scenario, make_formation
-from .reactive import reactive_separation
-from .transitions import PARKING_SPACING, parking_offsets, plan_safe_transition
+from .transitions import PARKING_SPACING, parking_offsets
 
 __all__ = ["SimResult", "SimulationError", "simulate", "plan_for"]
 
 
 def plan_for(scenario: Scenario) -> LeaderPlan:
     """The leader's plan: the start velocity points along start -> target; the target velocity too,
-    or horizontally with the same heading (``target_direction = "level"``)."""
+    or horizontally with the same heading (``target_direction = "level"``). A leader whose start is
+    its target (both speeds 0) hovers there."""
     leader = scenario.leader
     start, target = np.array(leader.start_m, float), np.array(leader.target_m, float)
-    direction = (target - start) / np.linalg.norm(target - start)
+    distance = np.linalg.norm(target - start)
+    direction = (target - start) / distance if distance > 0 else np.zeros(3)  # a hovering leader
     arrival_direction = direction
     if leader.target_direction == "level" and np.hypot(direction[0], direction[1]) > 1e-9:
         arrival_direction = np.array([direction[0], direction[1], 0.0]) / np.hypot(direction[0], direction[1])
     return plan_leader(start, leader.start_speed_mps * direction, target, leader.target_speed_mps * arrival_direction,
                        max_accel_mps2=leader.max_accel_mps2, arrival_s=leader.arrival_s)
-
-
-def _yaw(scenario, formation_name, v_leader, previous_yaw):
-    config = scenario.formations[formation_name]
-    if config.frame == "world":
-        return math.radians(config.yaw_deg)
-    return heading_yaw(v_leader, previous_yaw)
 
 
 def _initial_state(scenario, plan, rng):
@@ -72,7 +68,7 @@ def _initial_state(scenario, plan, rng):
         position[1:] = p_leader + scenario.swarm.initial_spread_m * rng.standard_normal((n - 1, 3))
     else:
         formation = make_formation(scenario.formations[scenario.formation], n - 1, scenario.formation)
-        yaw = _yaw(scenario, scenario.formation, v_leader, 0.0)
+        yaw = stages.formation_yaw(scenario, scenario.formation, v_leader, 0.0)
         slots = slot_positions(formation, p_leader, v_leader, 0.0, yaw)
         position[1:] = slots[: n - 1] + scenario.swarm.initial_spread_m * rng.standard_normal((n - 1, 3))
     velocity[1:] = v_leader
@@ -150,106 +146,18 @@ class _Run:
         i = self.leader
         return self.state.position[i], self.state.velocity[i], self.accel[i]
 
-    def apply_faults(self, t):
-        lost = []
-        while self.pending_losses and self.pending_losses[0].at_s <= t + 1e-9:
-            lost += [i for i in self.pending_losses.pop(0).lose if self.alive[i]]
-        lost += random_losses(self.s.faults.loss_rate_per_s, self.s.control_period_s,
-                              np.nonzero(self.alive)[0], self.loss_rng).tolist()
-        lost = sorted(set(lost))
-        if lost:
-            self.alive[lost] = False
-            leader_lost = self.leader in lost
-            self.faults.append({"at_s": t, "lost": lost, "leader_lost": bool(leader_lost), "new_leader": None})
-            if leader_lost:
-                self.lost_leader_at = (t, self.state.position[self.leader].copy())
-                self.leader, self.leader_kinematic = -1, False
-        if self.leader < 0 and self.lost_leader_at is not None:
-            since, last_position = self.lost_leader_at
-            followers = self.followers()
-            if t >= since + self.s.faults.failover_delay_s - 1e-9 and followers.size:
-                self.leader = promote_follower(self.state.position, followers, last_position)
-                self.lost_leader_at = None
-                self.faults.append({"at_s": t, "lost": [], "leader_lost": False, "new_leader": self.leader,
-                                    "time_without_leader_s": t - since})
-
     def control(self, t):
-        s = self.s
-        self.apply_faults(t)
-        truth = self.leader_truth(t)
-        if truth is not None:
-            self.link.send(t, *truth)
-        p_leader, v_leader, a_leader, _ = self.link.estimate(t)
-        followers = self.followers()
-        name = s.formation
-        for event in self.events:
-            if event.at_s <= t + 1e-9:
-                name = event.formation
-        key = (name, self.leader, tuple(followers.tolist()))
-        if key != self.phase_key:
-            self.phases.append((name, t))
-        self.phase_key = key
-        keep_slots = s.faults.on_loss == "priority"
-        formation = self.formation(name, s.n_followers if keep_slots else followers.size, followers.size)
-        self.yaw = _yaw(s, name, v_leader, self.yaw)
-        measured = self.state.position[followers]
-        if s.link.position_noise_m > 0:
-            measured = measured + s.link.position_noise_m * self.link_rng.standard_normal(measured.shape)
-        velocity = self.state.velocity[followers]
-        rotation = yaw_rotation(self.yaw)
-        # safe mode plans a transition for every new problem: a formation change, and a loss or a
-        # failover (so a spare flies into the hole, or the survivors close up, inside the proof)
-        if s.assignment.transition == "safe" and key != self.transition_key:
-            self.transition_key = key
-            offsets = (measured - p_leader) @ rotation
-            room = s.vehicle.max_speed_mps - float(np.linalg.norm(v_leader))
-            self.transition = plan_safe_transition(t, offsets, formation.offsets, s.safety_distance_m,
-                                                   s.vehicle.max_accel_mps2, room)
-            self.transitions.append(self.transition.report())
-            self.assigner.adopt(t, key, followers, self.transition.slot_of)
-            self.guarded = not self.transition.precondition_holds
-        self.accel[:] = 0.0
+        """One control step: the stages of :mod:`swarmshape.stages`, in order."""
+        stages.apply_faults(self, t)
+        sensed = stages.sense(self, t)
+        targets = stages.choose_formation(self, t, sensed)
+        self.yaw = targets.yaw
+        stages.plan_transition(self, t, sensed, targets)
+        ref = stages.reference(self, t, sensed, targets)
         self.slot_now[:] = np.nan
-        if self.transition is not None and not self.transition.done(t):
-            reference, d_reference, dd_reference = self.transition.reference(t)
-            goal = p_leader + reference @ rotation.T
-            self.slot_now[followers] = p_leader + self.transition.goal_offsets @ rotation.T
-            self.accel[followers] = braking_law(measured, velocity, goal, v_leader + d_reference @ rotation.T,
-                                                a_leader + dd_reference @ rotation.T, self.vehicle, self.gains, check=False)
-        else:
-            self.transition = None
-            self.follower_control(t, key, followers, formation, measured, velocity, p_leader, v_leader, a_leader)
-        if self.leader >= 0 and not self.leader_kinematic:  # a promoted leader flies the plan
-            reference = self.plan.state(t)
-            i = [self.leader]
-            self.accel[i] = braking_law(self.state.position[i], self.state.velocity[i], reference[0][None],
-                                        reference[1], reference[2], self.vehicle, self.gains, check=False)
-        if self.guarded and self.transition is None:
-            error = np.linalg.norm(self.slot_now[followers] - self.state.position[followers], axis=1)
-            self.guarded = not bool(np.nanmax(error, initial=0.0) <= s.tolerance_m)
-        if s.safety.reactive or self.guarded:
-            flying = np.nonzero(self.alive)[0]
-            movable = ~((flying == self.leader) & self.leader_kinematic)  # the plan's leader is an obstacle
-            if flying.size > 1:
-                self.accel[flying] = reactive_separation(self.state.position[flying], self.state.velocity[flying],
-                                                         self.accel[flying], s.safety_distance_m,
-                                                         s.vehicle.max_accel_mps2, movable, s.control_period_s)
-
-    def follower_control(self, t, key, followers, formation, measured, velocity, p_leader, v_leader, a_leader):
-        s = self.s
-        lookahead = s.assignment.lookahead_s
-        targets = slot_positions(formation, p_leader, v_leader, lookahead, self.yaw)
-        slot_of = self.assigner.update(t, key, followers, measured, targets)
-        has_slot = slot_of >= 0
-        slots_here = slot_positions(formation, p_leader, v_leader, 0.0, self.yaw)
-        slot_now = np.where(has_slot[:, None], slots_here[np.maximum(slot_of, 0)], np.nan)
-        self.slot_now[followers] = slot_now
-        if s.control.law == "paper":
-            goal = np.where(has_slot[:, None], targets[np.maximum(slot_of, 0)], measured + v_leader * lookahead)
-            self.accel[followers] = paper_law(measured, velocity, goal, lookahead, self.vehicle, check=False)
-        else:
-            goal = np.where(has_slot[:, None], slot_now, measured)
-            self.accel[followers] = braking_law(measured, velocity, goal, v_leader, a_leader, self.vehicle, self.gains, check=False)
+        self.slot_now[sensed.followers] = ref.slot_now
+        accel = stages.control_law(self, t, sensed, ref)
+        self.accel = stages.safety_filter(self, sensed, accel)
 
     def net_accel(self, dt):
         """Commanded acceleration plus wind for flying drones; free fall for lost ones."""
@@ -262,7 +170,7 @@ class _Run:
         return accel
 
 
-def simulate(scenario: Scenario, *, progress=None) -> SimResult:
+def simulate(scenario: Scenario, *, progress=None, recorder=None) -> SimResult:
     """Run ``scenario`` and return its histories.
 
     Parameters
@@ -270,6 +178,11 @@ def simulate(scenario: Scenario, *, progress=None) -> SimResult:
     scenario : Scenario
     progress : callable(done_s, total_s), optional
         Called about 200 times during the run (for a progress bar).
+    recorder : callable(n_frames, n_drones) -> recorder, optional
+        Where the histories go: default in memory (float64,
+        :class:`~swarmshape.recorder.MemoryRecorder`); for large runs
+        ``lambda frames, drones: StreamRecorder(path, frames, drones)`` streams float32 frames to
+        an HDF5 file and the result's arrays are read from it (:mod:`swarmshape.recorder`).
 
     Raises
     ------
@@ -285,7 +198,7 @@ def simulate(scenario: Scenario, *, progress=None) -> SimResult:
     n_steps = int(round(s.duration_s / dt))
     control_every = max(1, int(round(s.control_period_s / dt)))
     record_every = max(1, int(round(s.record_period_s / dt)))
-    history = History(n_steps // record_every + 1, run.n)
+    history = (recorder or MemoryRecorder)(n_steps // record_every + 1, run.n)
     path_length = np.zeros(run.n)
     previous_position = None
     report_every = max(1, n_steps // 200)
@@ -298,6 +211,7 @@ def simulate(scenario: Scenario, *, progress=None) -> SimResult:
                 run.state.position[0], run.state.velocity[0] = p_leader, v_leader
             _check_finite(run.state.position, run.state.velocity, t)  # every step, before any solve sees it
             if k % control_every == 0:
+                run.monitor.end_interval(t, run.state.position, run.state.velocity)  # separation, continuously
                 run.control(t)
                 if run.leader_kinematic:
                     run.accel[0] = a_leader
@@ -306,12 +220,13 @@ def simulate(scenario: Scenario, *, progress=None) -> SimResult:
             run.monitor.update(t, position, velocity, run.accel, None if run.alive.all() else run.alive)
             if previous_position is not None:
                 path_length += np.linalg.norm(position - previous_position, axis=1)
-            previous_position = position.copy()
+            previous_position = position
             if k % record_every == 0:
-                history.record(t, position, velocity, run.accel,
-                               thrust_vector(run.accel, run.vehicle.mass_kg, s.vehicle.gravity_compensation),
-                               run.slots_held(), run.slot_now, run.alive, run.leader,
-                               run.names.index(run.phase_key[0]), run.actuators.rotor_speed_max)
+                history.record(t, position=position, velocity=velocity, accel=run.accel,
+                               thrust=thrust_vector(run.accel, run.vehicle.mass_kg, s.vehicle.gravity_compensation),
+                               slot_of=run.slots_held(), slot_position=run.slot_now, alive=run.alive,
+                               leader_id=run.leader, formation_index=run.names.index(run.phase_key[0]),
+                               rotor_speed_max=run.actuators.rotor_speed_max)
             if progress is not None and k % report_every == 0:
                 progress(t, s.duration_s)
             if k == n_steps:
@@ -336,15 +251,21 @@ def _check_finite(position, velocity, t):
 
 
 def _result(run, history, path_length, wall_start, error):
-    arrays, slot_of, alive, times, leader_id, formation, rotor_speed_max = history.trimmed()
+    safety, close_pairs = run.monitor.report(), run.monitor.close_pairs()
+    slot_changes = run.assigner.changes_array()
+    arrays = history.finish({"scenario": run.s.name, "formation_names": run.names},
+                            {"slot_changes": slot_changes, "close_pairs": close_pairs, "path_length_m": path_length})
     return SimResult(
-        scenario=run.s, leader_plan=run.plan, time=times, position=arrays["position"], velocity=arrays["velocity"],
-        accel=arrays["accel"], thrust=arrays["thrust"], slot_of=slot_of, slot_position=arrays["slot_position"],
-        leader_id=leader_id, alive=alive, formation_index=formation, formation_names=run.names, phases=run.phases,
-        faults=run.faults, transitions=run.transitions, slot_changes=run.assigner.changes_array(),
-        assignment_solve_s=np.array(run.assigner.solve_seconds), safety=run.monitor.report(),
-        close_pairs=run.monitor.close_pairs(), path_length_m=path_length,
-        rotor_speed_max=rotor_speed_max, actuators=run.actuators.report(),
+        scenario=run.s, leader_plan=run.plan, time=np.asarray(arrays["time"]), position=arrays["position"],
+        velocity=arrays["velocity"], accel=arrays["accel"], thrust=arrays["thrust"], slot_of=arrays["slot_of"],
+        slot_position=arrays["slot_position"], slot_distance=arrays["slot_distance"],
+        leader_id=np.asarray(arrays["leader_id"]), alive=arrays["alive"],
+        formation_index=np.asarray(arrays["formation_index"]), formation_names=run.names, phases=run.phases,
+        faults=run.faults, transitions=run.transitions, slot_changes=slot_changes,
+        assignment_solve_s=np.array(run.assigner.solve_seconds), safety=safety,
+        close_pairs=close_pairs, path_length_m=path_length,
+        rotor_speed_max=arrays["rotor_speed_max"], actuators=run.actuators.report(),
         wall_time_s=time.perf_counter() - wall_start, completed=error is None,
         stop_reason=None if error is None else str(error),
+        recording=str(history.path) if hasattr(history, "path") else None,
     )
