@@ -33,6 +33,10 @@ def _parser() -> argparse.ArgumentParser:
     forms = sub.add_parser("formations", help="draw every formation template to a PNG")
     forms.add_argument("--out", type=Path, default=Path("runs/formations.png"))
     forms.add_argument("--slots", type=int, default=119)
+    view = sub.add_parser("view", help="write RUN_DIR/viewer.html: the run in 3-D in any browser, offline")
+    view.add_argument("run_dir", type=Path, help="a run's output folder")
+    view.add_argument("--out", type=Path, default=None, help="where to write the page (default RUN_DIR/viewer.html)")
+    view.add_argument("--open", action="store_true", help="open it in the default browser")
     from .planning_command import add_parsers as add_planning
     from .sweep.command import add_parsers as add_sweep
 
@@ -144,10 +148,29 @@ def _formations(args) -> int:
     return 0
 
 
+def _view(args) -> int:
+    from .runs import RunReadError
+    from .viewer import write_viewer
+
+    try:
+        page = write_viewer(args.run_dir, args.out)
+    except RunReadError as error:
+        print(f"swarmshape: view: {error}", file=sys.stderr)
+        return 2
+    print(f"wrote {page} ({page.stat().st_size / 1e6:.1f} MB)")
+    if args.open:
+        import webbrowser
+
+        webbrowser.open(page.resolve().as_uri())
+    return 0
+
+
 def main(argv=None) -> int:
     args = _parser().parse_args(argv)
     if args.command == "run":
         return _run(args)
+    if args.command == "view":
+        return _view(args)
     if args.command == "check":
         from .report import check_report
 
