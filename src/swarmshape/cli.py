@@ -37,11 +37,13 @@ def _parser() -> argparse.ArgumentParser:
     view.add_argument("run_dir", type=Path, help="a run's output folder")
     view.add_argument("--out", type=Path, default=None, help="where to write the page (default RUN_DIR/viewer.html)")
     view.add_argument("--open", action="store_true", help="open it in the default browser")
+    from .export_command import add_parsers as add_export
     from .planning_command import add_parsers as add_planning
     from .sweep.command import add_parsers as add_sweep
 
     add_sweep(sub)
     add_planning(sub)
+    add_export(sub)
     return parser
 
 
@@ -171,6 +173,10 @@ def main(argv=None) -> int:
         return _run(args)
     if args.command == "view":
         return _view(args)
+    if args.command in ("export", "import-skybrush"):
+        from .export_command import run_export, run_import
+
+        return run_export(args) if args.command == "export" else run_import(args)
     if args.command == "check":
         from .report import check_report
 

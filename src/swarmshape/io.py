@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["write_atomic", "write_summary", "write_trajectories", "write_parquet_table", "CSV_MAX_ROWS"]
+__all__ = ["write_atomic", "write_summary", "write_trajectories", "write_csv_table", "write_parquet_table", "CSV_MAX_ROWS"]
 
 CSV_MAX_ROWS = 2_000_000  # drones x frames; beyond, the tidy table goes to Parquet
 TABLE_COLUMNS = ("time_s", "drone", "x_m", "y_m", "z_m", "vx_mps", "vy_mps", "vz_mps", "slot")
@@ -74,7 +74,7 @@ def write_trajectories(result, out_dir: Path) -> tuple[Path, Path]:
     if result.recording is not None or n_frames * n_drones > CSV_MAX_ROWS:
         arrays = Path(result.recording) if result.recording is not None else _write_npz(result, out_dir)
         return arrays, write_parquet_table(result, out_dir / "trajectories.parquet")
-    return _write_npz(result, out_dir), _write_csv(result, out_dir)
+    return _write_npz(result, out_dir), write_csv_table(result, out_dir / "trajectories.csv")
 
 
 def _write_npz(result, out_dir: Path) -> Path:
@@ -87,16 +87,17 @@ def _write_npz(result, out_dir: Path) -> Path:
     return write_atomic(out_dir / "trajectories.npz", lambda h: np.savez_compressed(h, **arrays))
 
 
-def _write_csv(result, out_dir: Path) -> Path:
+def write_csv_table(result, path: Path) -> Path:
+    """The tidy table as CSV (whole in memory: for runs up to ``CSV_MAX_ROWS`` rows)."""
     n_frames, n_drones = result.slot_of.shape
     table = np.column_stack([
-        np.repeat(result.time, n_drones), np.tile(np.arange(n_drones), n_frames),
-        result.position.reshape(-1, 3), result.velocity.reshape(-1, 3), result.slot_of.reshape(-1),
+        np.repeat(np.asarray(result.time), n_drones), np.tile(np.arange(n_drones), n_frames),
+        np.asarray(result.position).reshape(-1, 3), np.asarray(result.velocity).reshape(-1, 3),
+        np.asarray(result.slot_of).reshape(-1),
     ])
     header = "time_s,drone,x_m,y_m,z_m,vx_mps,vy_mps,vz_mps,slot"
     fmt = ["%.3f", "%d", "%.3f", "%.3f", "%.3f", "%.3f", "%.3f", "%.3f", "%d"]
-    return write_atomic(out_dir / "trajectories.csv",
-                        lambda h: np.savetxt(h, table, delimiter=",", header=header, comments="", fmt=fmt))
+    return write_atomic(Path(path), lambda h: np.savetxt(h, table, delimiter=",", header=header, comments="", fmt=fmt))
 
 
 def write_parquet_table(result, path: Path) -> Path:
