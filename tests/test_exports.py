@@ -136,3 +136,23 @@ def test_table_exports_match_the_run(run_dir, tmp_path):
     csv = np.loadtxt(tmp_path / "t.csv", delimiter=",", skiprows=1)
     np.testing.assert_allclose(csv[:, 2:5], np.asarray(run.position).reshape(-1, 3), atol=5e-4 + 1e-9)
     np.testing.assert_allclose(table["z_m"], np.asarray(run.position)[:, :, 2].reshape(-1), rtol=1e-6)
+
+
+@pytest.mark.parametrize("suffix", [".gif", ".mp4"])
+def test_animate_writes_a_video_with_one_frame_per_step_of_the_chosen_speed(run_dir, tmp_path, suffix):
+    out = tmp_path / f"run{suffix}"
+    assert main(["animate", str(run_dir), "--out", str(out), "--fps", "5", "--speed", "2", "--quiet"]) == 0
+    data = out.read_bytes()
+    if suffix == ".gif":
+        from PIL import Image
+
+        with Image.open(out) as image:
+            assert image.n_frames == 16  # 6 s at 2x and 5 frames per second, t = 0 included
+            assert image.size[0] > 600
+    else:
+        assert data[4:8] == b"ftyp" and len(data) > 10_000
+
+
+def test_animate_rejects_a_bad_output_name(run_dir, tmp_path, capsys):
+    assert main(["animate", str(run_dir), "--out", str(tmp_path / "run.avi"), "--quiet"]) == 2
+    assert capsys.readouterr().err.startswith("swarmshape: animate: --out: run.avi")

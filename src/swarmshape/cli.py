@@ -37,6 +37,12 @@ def _parser() -> argparse.ArgumentParser:
     view.add_argument("run_dir", type=Path, help="a run's output folder")
     view.add_argument("--out", type=Path, default=None, help="where to write the page (default RUN_DIR/viewer.html)")
     view.add_argument("--open", action="store_true", help="open it in the default browser")
+    animate = sub.add_parser("animate", help="the run as a video: 3-D view, XOY and XOZ planes (.mp4 or .gif)")
+    animate.add_argument("run_dir", type=Path)
+    animate.add_argument("--out", type=Path, required=True, help="run.mp4 or run.gif")
+    animate.add_argument("--fps", type=float, default=20.0, help="video frames per second (default 20)")
+    animate.add_argument("--speed", type=float, default=1.0, help="simulated seconds per video second (default 1)")
+    animate.add_argument("--quiet", action="store_true", help="no progress bar")
     from .export_command import add_parsers as add_export
     from .planning_command import add_parsers as add_planning
     from .sweep.command import add_parsers as add_sweep
@@ -150,6 +156,19 @@ def _formations(args) -> int:
     return 0
 
 
+def _animate(args) -> int:
+    from .animation import AnimationError, animate
+    from .runs import RunReadError
+
+    try:
+        path = animate(args.run_dir, args.out, fps=args.fps, speed=args.speed, progress=not args.quiet)
+    except (AnimationError, RunReadError) as error:
+        print(f"swarmshape: animate: {error}", file=sys.stderr)
+        return 2
+    print(f"wrote {path} ({path.stat().st_size / 1e6:.1f} MB)")
+    return 0
+
+
 def _view(args) -> int:
     from .runs import RunReadError
     from .viewer import write_viewer
@@ -173,6 +192,8 @@ def main(argv=None) -> int:
         return _run(args)
     if args.command == "view":
         return _view(args)
+    if args.command == "animate":
+        return _animate(args)
     if args.command in ("export", "import-skybrush"):
         from .export_command import run_export, run_import
 
