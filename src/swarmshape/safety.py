@@ -136,10 +136,12 @@ class SafetyMonitor:
         if dts.size == 0:  # one sample: a point check, as a degenerate step of zero motion
             positions, velocities, dts = np.stack([positions[0], positions[0]]), np.zeros((1, ids.size, 3)), np.ones(1)
             times = np.array([times[0], times[0] + 1.0])
-        pairs = self._candidates(positions, velocities, dts, ids.size)
+        reach = excursion_bound(positions, velocities, dts)
+        pairs = self._candidates(positions, reach, ids.size)
         if pairs.shape[0] == 0:
             return
-        best, a, b, step, tau, close = interval_closest(positions, velocities, dts, pairs, safety, self.min_separation_m)
+        best, a, b, step, tau, close = interval_closest(positions, velocities, dts, pairs, safety, self.min_separation_m,
+                                                        reach)
         if a >= 0 and best < self.min_separation_m:
             when = times[step] + min(tau, times[step + 1] - times[step]) if len(samples) > 1 else times[0]
             self.min_separation_m, self.min_separation_at_s = float(best), float(when)
@@ -148,14 +150,14 @@ class SafetyMonitor:
             self._close_pair(samples, ids, positions, velocities, dts, times, int(i), int(j), float(gap),
                              int(step_min), float(tau_min), int(step_first), float(tau_first))
 
-    def _candidates(self, positions, velocities, dts, n):
+    def _candidates(self, positions, reach, n):
         if n <= PDIST_MAX_DRONES:
             if self._triu is None or self._triu[0] != n:
                 self._triu = (n, np.column_stack(np.triu_indices(n, 1)).astype(np.int64))
             return self._triu[1]
         start = positions[0]
         tree = cKDTree(start)
-        reach = float(excursion_bound(positions, velocities, dts).max()) if dts.size else 0.0
+        reach = float(reach.max()) if reach.size else 0.0
         threshold = max(self.limits.distance_m, self.min_separation_m)
         if not np.isfinite(threshold):  # nothing measured yet: the nearest neighbours bound it
             threshold = max(self.limits.distance_m, float(tree.query(start, k=2)[0][:, 1].min()))

@@ -109,11 +109,13 @@ def _first_under(r0, v, a, limit2, tau_under):
 
 
 @njit(cache=True)
-def interval_closest(positions, velocities, dts, pairs, limit, best_so_far):
+def interval_closest(positions, velocities, dts, pairs, limit, best_so_far, excursion):
     """Closest approach over an interval of ``S`` steps for the given pairs.
 
     positions : (S + 1, K, 3) m; velocities : (S, K, 3) m/s at each step's start; dts : (S,) s;
-    pairs : (P, 2) int; limit : the safety distance, m; best_so_far : the run's closest so far, m.
+    pairs : (P, 2) int; limit : the safety distance, m; best_so_far : the run's closest so far, m;
+    excursion : (K,) m, each drone's :func:`excursion_bound` (a pair whose start distance minus both
+    reaches is above the threshold is skipped whole).
 
     Returns ``(best, i, j, step, tau, close)``: the closest distance found below ``best_so_far``
     (else ``inf``) with its pair, step and time into the step, and ``close`` (C, 8) rows ``i, j,
@@ -132,6 +134,11 @@ def interval_closest(positions, velocities, dts, pairs, limit, best_so_far):
     limit2 = limit * limit
     for p in range(pairs.shape[0]):
         i, j = pairs[p, 0], pairs[p, 1]
+        dx = positions[0, j, 0] - positions[0, i, 0]
+        dy = positions[0, j, 1] - positions[0, i, 1]
+        dz = positions[0, j, 2] - positions[0, i, 2]
+        if np.sqrt(dx * dx + dy * dy + dz * dz) - excursion[i] - excursion[j] >= threshold:
+            continue
         pair_min, pair_step, pair_tau = np.inf, -1, 0.0
         first_step, first_tau, under_at_start = -1, 0.0, 0.0
         for s in range(n_steps):
