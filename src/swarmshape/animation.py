@@ -115,11 +115,11 @@ def _writer(out: Path, fps: float):
 
 def _bounds(run):
     """The run's box (m), or None when the swarm is small against its flight (then follow the leader)."""
-    from .viewer import _swarm_radius, quantisation
+    from .viewer import quantisation, swarm_radius
 
     low, step = quantisation(run)
     high = low + 65534 * step
-    radius = _swarm_radius(run)
+    radius = swarm_radius(run)
     if 8 * radius < float((high - low).max()):
         return None, None, radius
     pad = 0.05 * (high - low) + 1.0

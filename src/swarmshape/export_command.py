@@ -68,8 +68,7 @@ def _table(run, kind, out: Path):
 
     from .io import write_csv_table, write_parquet_table
 
-    table = SimpleNamespace(time=run.time, position=run.position, velocity=run.velocity, slot_of=run.slot_of,
-                            slot_distance=run.slot_of)  # frame_blocks sizes blocks by this (T, N) array
+    table = SimpleNamespace(time=run.time, position=run.position, velocity=run.velocity, slot_of=run.slot_of)
     return (write_parquet_table if kind == "parquet" else write_csv_table)(table, out)
 
 

@@ -18,14 +18,14 @@ from __future__ import annotations
 import base64
 import gzip
 import json
-import math
 from pathlib import Path
 
 import numpy as np
 
+from ..io import _finite, _plain
 from ..runs import load_run
 
-__all__ = ["write_viewer", "quantisation", "encode_track", "decode_track"]
+__all__ = ["write_viewer", "quantisation", "swarm_radius", "encode_track", "decode_track"]
 
 _HERE = Path(__file__).resolve().parent
 MISSING = -32768
@@ -91,7 +91,7 @@ def _lost_frame(run) -> list[int]:
     return lost.tolist()
 
 
-def _swarm_radius(run) -> float:
+def swarm_radius(run) -> float:
     """m: the swarm's typical size — the median over 20 frames of the largest distance from the
     leader (the viewer's default zoom when it follows the leader)."""
     sizes = []
@@ -112,7 +112,7 @@ def _meta(run, low, step) -> dict:
         "formation": run.formation_index.tolist(), "formationNames": run.formation_names,
         "lostFrame": _lost_frame(run), "phases": summary.get("phases", []), "faults": summary.get("faults", []),
         "transitions": summary.get("transitions", []), "closePairs": safety.get("closest_pairs", []),
-        "swarmRadius": _swarm_radius(run),
+        "swarmRadius": swarm_radius(run),
         "safetyDistance": summary.get("safety_distance_m"), "minSeparation": summary.get("min_separation_m"),
     }
 
@@ -130,20 +130,12 @@ def write_viewer(run_dir, out=None) -> Path:
     three = _classic_three((_HERE / "vendor" / "three.module.min.js").read_text())
     blobs = "\n".join(f'<script type="application/octet-stream" id="data-{name}">{base64.b64encode(data).decode()}</script>'
                       for name, data in tracks.items())
-    meta = json.dumps(_meta(run, low, step), allow_nan=False, default=_plain).replace("</", "<\\/")
+    meta = json.dumps(_finite(_meta(run, low, step)), allow_nan=False, default=_plain).replace("</", "<\\/")
     page = template.replace("/*THREE*/", three).replace("/*META*/", meta).replace("<!--DATA-->", blobs)
     from ..io import write_atomic
 
     target = Path(out) if out is not None else Path(run_dir) / "viewer.html"
     return write_atomic(target, lambda handle: handle.write(page.encode()))
-
-
-def _plain(value):
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    if isinstance(value, np.generic):
-        return value.item()
-    raise TypeError(type(value).__name__)
 
 
 def _classic_three(module_source: str) -> str:
