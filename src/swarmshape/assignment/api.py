@@ -10,6 +10,7 @@ from . import km
 from .bottleneck import bottleneck_threshold
 from .costs import Objective, Transform, cost_matrix, paper_weights
 from .lsa import solve_oriented
+from .rectangular import extended_state, solve_rectangular
 from .scale import solve_geometric
 
 __all__ = ["Assignment", "assign", "validate_points", "SPARSE_MIN_DRONES"]
@@ -200,11 +201,13 @@ def assign(positions, slots, *, objective: Objective | str = Objective.SUM,
                              f"{forbidden.dtype} {forbidden.shape}")
     priority = _validate_priority(slot_priority, m)
     warm = _usable_warm_start(warm_start, n, m, objective, transform, priority)
-    sparse_size = n >= SPARSE_MIN_DRONES and (warm is None or objective is Objective.SUM_SQUARED
+    sparse_size = max(n, m) >= SPARSE_MIN_DRONES and (warm is None or objective is Objective.SUM_SQUARED
                                               or n >= SPARSE_WARM_DISTANCE_MIN)
-    if (n == m and sparse_size and forbidden is None and priority is None
+    if (sparse_size and forbidden is None and priority is None
             and transform is Transform.EXACT and objective is not Objective.BOTTLENECK):
-        return _sparse_assign(positions, slots, objective, warm)
+        if n == m:
+            return _sparse_assign(positions, slots, objective, warm)
+        return _sparse_rectangular_assign(positions, slots, objective, warm)
     cost, base, distances, shifts = _solver_cost(positions, slots, objective, transform, forbidden)
     try:
         if priority is not None and n < m:
@@ -236,6 +239,32 @@ def _sparse_assign(positions, slots, objective, warm):
                       drone_duals=drone_duals, slot_duals=slot_duals, total_distance_m=float(moved.sum()),
                       max_distance_m=float(moved.max()), n_reaugmented=int(stats["augmented"]),
                       solver_slot_duals=solver_duals, method="sparse")
+
+
+def _sparse_rectangular_assign(positions, slots, objective, warm):
+    """N != M on the sparse path: the smaller set are the rows (see :mod:`.rectangular`)."""
+    transposed = positions.shape[0] > slots.shape[0]
+    rows, columns = (slots, positions) if transposed else (positions, slots)
+    previous = None
+    if warm is not None:
+        col_of_row = warm.drone_of_slot(slots.shape[0]) if transposed else warm.slot_of
+        labels = warm.drone_duals if transposed else warm.slot_duals
+        previous = (extended_state(col_of_row, columns.shape[0]), labels)
+    col_of_row, row_duals, column_duals, _, stats = solve_rectangular(rows, columns, objective, previous)
+    if transposed:
+        slot_of = np.full(positions.shape[0], -1, dtype=np.int64)
+        slot_of[col_of_row] = np.arange(slots.shape[0])
+        drone_duals, slot_duals = column_duals, row_duals
+    else:
+        slot_of, drone_duals, slot_duals = col_of_row.astype(np.int64), row_duals, column_duals
+    assigned = np.nonzero(slot_of >= 0)[0]
+    gap = slots[slot_of[assigned]] - positions[assigned]
+    moved = np.sqrt(np.einsum("ij,ij->i", gap, gap))
+    cost = float(moved.sum() if objective is Objective.SUM else np.dot(moved, moved))
+    return Assignment(slot_of=slot_of, cost=cost, objective=objective, transform=Transform.EXACT,
+                      drone_duals=drone_duals, slot_duals=slot_duals, total_distance_m=float(moved.sum()),
+                      max_distance_m=float(moved.max()), n_reaugmented=int(stats["augmented"]),
+                      solver_slot_duals=slot_duals, method="sparse")
 
 
 def _validate_priority(slot_priority, m):

@@ -30,6 +30,7 @@ from scipy.spatial import cKDTree
 
 from .costs import Objective
 from .sparse_km import sparse_solve
+from .keeping import held_nearest
 from .violations import VIOLATORS_PER_ROW, LiftedQueries, distance_violators, lifted_best
 
 __all__ = ["solve_geometric", "centred_terms", "CANDIDATES_PER_POINT"]
@@ -64,14 +65,13 @@ def _normalised(points):
 
 
 def _knn_pairs(drones, slots, k):
-    k = min(k, slots.shape[0])
-    slot_tree, drone_tree = cKDTree(slots), cKDTree(drones)
-    distance, near_slot = slot_tree.query(drones, k=k, workers=-1)
-    _, near_drone = drone_tree.query(slots, k=k, workers=-1)
-    n = drones.shape[0]
-    rows = np.concatenate([np.repeat(np.arange(n), k), near_drone.reshape(-1)])
-    cols = np.concatenate([near_slot.reshape(-1), np.repeat(np.arange(slots.shape[0]), k)])
-    return rows, cols, distance.reshape(n, k)[:, -1]
+    n, m = drones.shape[0], slots.shape[0]
+    k_slots, k_drones = min(k, m), min(k, n)
+    distance, near_slot = cKDTree(slots).query(drones, k=k_slots, workers=-1)
+    _, near_drone = cKDTree(drones).query(slots, k=k_drones, workers=-1)
+    rows = np.concatenate([np.repeat(np.arange(n), k_slots), near_drone.reshape(-1)])
+    cols = np.concatenate([near_slot.reshape(-1), np.repeat(np.arange(m), k_drones)])
+    return rows, cols, distance.reshape(n, k_slots)[:, -1]
 
 
 RANK_DIRECTIONS = 3
@@ -122,6 +122,15 @@ def _not_in(keys, sorted_set):
     at = np.searchsorted(sorted_set, keys)
     at = np.minimum(at, max(sorted_set.size - 1, 0))
     return keys[sorted_set[at] != keys] if sorted_set.size else keys
+
+
+def join_pairs(pairs, keys, stats):
+    """``pairs`` (sorted distinct keys) with the new ones among ``keys``, or None if none is new."""
+    new = _not_in(keys, pairs)
+    if new.size == 0:
+        return None
+    stats["added"] += int(new.size)
+    return _unique_sorted(np.concatenate([pairs, new]))
 
 
 def _objective_costs(objective, a, b):
@@ -196,9 +205,10 @@ def _warm_pairs(positions, slots, objective, p_c, s_c, warm, lifted):
         # plain nearest-slot query. Otherwise (drones far from their slots) the previous labels
         # are the better start.
         natural = -np.einsum("ij,ij->i", s_c, s_c)
-        best, _ = lifted.best(natural, min(WARM_SQUARED_CANDIDATES, n))
+        best, value = held_nearest(p_c, s_c, col_of_row, min(WARM_SQUARED_CANDIDATES, n))
         if np.mean(best[:, 0] == col_of_row) >= NEAREST_HELD_SHARE:
-            v = natural
+            v = natural  # K_ij - v_j = |p̃_i - s̃_j|² - |p̃_i|²: the certificate's bound for free
+            lifted.remember(natural, value[:, 0] - np.einsum("ij,ij->i", p_c, p_c))
         else:
             best, _ = lifted.best(v, min(WARM_SQUARED_CANDIDATES, n))  # also the first certificate's bound
         kth = None
@@ -269,11 +279,9 @@ def solve_geometric(positions, slots, objective, warm=None, k=CANDIDATES_PER_POI
                 slot_near = cKDTree(slots).query(slots, k=kn)[1][:, 1:]
             more_rows, more_cols = _neighbour_partner_pairs(drone_near, slot_near, col_of_row)
             bad_rows, bad_cols = np.concatenate([bad_rows, more_rows]), np.concatenate([bad_cols, more_cols])
-        new = _not_in(bad_rows * n + bad_cols, pairs)
-        if new.size == 0:
+        pairs = join_pairs(pairs, bad_rows * n + bad_cols, stats)
+        if pairs is None:
             break
-        stats["added"] += int(new.size)
-        pairs = _unique_sorted(np.concatenate([pairs, new]))
         state = (col_of_row, v)
     else:
         raise RuntimeError(f"no certificate after {MAX_ROUNDS} rounds")

@@ -263,8 +263,9 @@ def _augmenting_row_reduction(free_rows, indptr, indices, data, v, col_of_row, r
 
 
 def _csr(n, rows, cols, costs):
-    order = np.argsort(rows, kind="stable")  # rows grouped; columns within a row keep their order
-    rows, cols, costs = rows[order], cols[order], costs[order]
+    if rows.size and not bool(np.all(rows[1:] >= rows[:-1])):  # callers mostly pass sorted keys
+        order = np.argsort(rows, kind="stable")  # rows grouped; columns within a row keep their order
+        rows, cols, costs = rows[order], cols[order], costs[order]
     indptr = np.zeros(n + 1, dtype=np.int64)
     np.cumsum(np.bincount(rows, minlength=n), out=indptr[1:])
     return indptr, np.ascontiguousarray(cols, dtype=np.int64), np.ascontiguousarray(costs, dtype=np.float64)

@@ -20,6 +20,7 @@ from scipy.spatial import cKDTree
 __all__ = ["LiftedQueries", "all_pairs_violations", "distance_violators", "lifted_best", "VIOLATORS_PER_ROW"]
 
 VIOLATORS_PER_ROW = 8
+BRUTE_FORCE_ROWS = 64
 
 
 @njit(cache=True, inline="always")
@@ -127,6 +128,10 @@ class LiftedQueries:
     def __init__(self, p_c, s_c):
         self.p_c, self.s_c, self.last = p_c, s_c, None
 
+    def remember(self, v, row_minimum):
+        """Record an exact per-row minimum of ``K_ij - v_j`` found elsewhere (see :mod:`.keeping`)."""
+        self.last = (v.copy(), np.asarray(row_minimum, float).copy())
+
     def best(self, v, keep, rows=None):
         index, reduced = lifted_best(self.p_c, self.s_c, v, keep, rows)
         if rows is None:
@@ -150,6 +155,12 @@ def lifted_best(p_c, s_c, v, keep, rows=None):
     """For each drone (of ``rows``, default all) its ``keep`` slots of smallest ``K_ij - v_j``
     (centred squared kernel), by one 4-D nearest-neighbour query; returns (indices (R, keep),
     those values ``K_ij - v_j``)."""
+    if rows is not None and rows.size <= BRUTE_FORCE_ROWS:  # a tree costs more than a scan here
+        keep = min(keep, s_c.shape[0])
+        values = -2.0 * (p_c[rows] @ s_c.T) - v[None, :]
+        index = np.argpartition(values, keep - 1, axis=1)[:, :keep]
+        index = np.take_along_axis(index, np.argsort(np.take_along_axis(values, index, axis=1), axis=1), axis=1)
+        return index, np.take_along_axis(values, index, axis=1)
     weight = np.einsum("ij,ij->i", s_c, s_c) + v
     top = weight.max()
     lifted = np.column_stack([s_c, np.sqrt(np.maximum(top - weight, 0.0))])

@@ -1,0 +1,216 @@
+"""Exact rectangular assignment at show scale (fewer drones than slots, or spare drones).
+
+``solve_rectangular(row_points, column_points, objective)`` for ``n < m`` points (the smaller set
+are the rows; :func:`~swarmshape.assignment.api.assign` orients the problem). It is the square
+problem of :mod:`.scale` with ``d = m - n`` **dummy rows** of cost 0 to every column: a column
+matched to a dummy is a column left empty. The extended problem is square, so the sparse
+Kuhn–Munkres and its warm starts apply unchanged, and its optimum restricted to the real rows is
+the optimum of the rectangular problem.
+
+Candidates: each real row's ``k`` nearest columns and each column's ``k`` nearest rows (raw and
+after scaling both sets to the same RMS radius), the pairs of equal *scaled* rank along x, y, z
+(row of rank ``r`` to column of rank ``floor(r m / n)``: injective, so the graph always holds a
+row-saturating matching, completed by dummies on the columns it misses), and for the dummy rows a
+band over the columns farthest from every row (the likely empty ones).
+
+Certificate over all pairs, no matrix: real rows as in :mod:`.scale` (for ``sum_squared`` one
+4-D nearest-neighbour query per row, for ``sum`` the k-th-nearest bound and a compiled scan of
+the rest); a dummy row ``d`` is feasible iff ``0 - u_d - v_j >= -tol`` for every column, i.e.
+against the largest column label, and its violators are the columns of largest label. Violated
+pairs join the graph until none is left. The reported duals are shifted so that the empty columns
+have label 0 and every column label is <= 0, the rectangular LP's sign conditions that
+:func:`~swarmshape.assignment.verify_points` checks.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from .costs import Objective
+from .scale import (CANDIDATES_PER_POINT, COARSE_FACTOR, MAX_ROUNDS, MULTISCALE_MIN, NEAREST_HELD_SHARE,
+                    WARM_SQUARED_CANDIDATES, _knn_pairs, _normalised, _objective_costs, _unique_sorted,
+                    centred_terms, join_pairs, solve_geometric)
+from .keeping import held_nearest
+from .sparse_km import sparse_solve
+from .violations import VIOLATORS_PER_ROW, LiftedQueries, distance_violators
+
+__all__ = ["solve_rectangular", "extended_state"]
+
+DUMMY_BAND = 16  # candidate columns per dummy row in the first graph
+
+
+def _scaled_rank_pairs(rows, columns):
+    """Row of rank ``r`` to the column of rank ``floor(r m / n)`` along x, y and z (injective maps)."""
+    n, m = rows.shape[0], columns.shape[0]
+    take = (np.arange(n) * m) // n
+    row_order = np.argsort(rows, axis=0, kind="stable")
+    col_order = np.argsort(columns, axis=0, kind="stable")
+    return row_order.T.reshape(-1), col_order[take].T.reshape(-1), col_order[take, 0], row_order[:, 0]
+
+
+def _dummy_pairs(rows, columns, missed):
+    """Dummy rows (numbered from ``n``) to a band of the columns farthest from every row, and one
+    dummy to each column in ``missed`` (completes the first rank map to a perfect matching)."""
+    n, m = rows.shape[0], columns.shape[0]
+    d = m - n
+    far, _ = cKDTree(rows).query(columns, workers=-1)
+    likely_empty = np.argsort(-far, kind="stable")[: min(m, d + DUMMY_BAND)]
+    band = min(DUMMY_BAND, likely_empty.size)
+    dummy = np.arange(d)
+    picks = likely_empty[(dummy[:, None] + np.arange(band)[None, :]) % likely_empty.size]
+    dummy_rows = np.concatenate([np.repeat(dummy, band), dummy]) + n
+    return dummy_rows, np.concatenate([picks.reshape(-1), missed])
+
+
+def _dummy_violators(n, u, v, tol, keep):
+    """Dummy rows whose label exceeds ``-max v`` and, spread over them, the columns of largest label."""
+    dummy_u = u[n:]
+    bad = np.nonzero(-dummy_u - v.max() < -tol)[0]
+    if bad.size == 0:
+        return bad, bad
+    hot = np.nonzero(v > (-dummy_u[bad]).min() + tol)[0]
+    hot = hot[np.argsort(-v[hot], kind="stable")]
+    spread = (np.arange(bad.size)[:, None] + bad.size * np.arange(keep)[None, :]) % hot.size
+    return np.repeat(bad + n, keep), hot[spread].reshape(-1)
+
+
+def extended_state(col_of_row, n_columns):
+    """A real rows' matching completed with dummy rows on the empty columns (for warm starts)."""
+    col_of_row = np.asarray(col_of_row, dtype=np.int64)
+    empty = np.ones(n_columns, dtype=bool)
+    empty[col_of_row[col_of_row >= 0]] = False
+    return np.concatenate([col_of_row, np.nonzero(empty)[0]])
+
+
+def _coarse_start(local_r, local_c, objective, k):
+    """Start labels and edges from the same problem on every ``COARSE_FACTOR``-th row and column
+    (as :func:`.scale._coarse_start`): a fine column takes the tangent label ``C(i*, j) - U_i*``
+    of the coarse row matched to its nearest coarse column, or 0 when that column stays empty."""
+    n, m = local_r.shape[0], local_c.shape[0]
+    direction = np.array([0.5377, 0.8012, 0.2623])
+    count_r, count_c = n // COARSE_FACTOR, m // COARSE_FACTOR
+    sub_r = np.argsort(local_r @ direction, kind="stable")[::COARSE_FACTOR][:count_r]
+    sub_c = np.argsort(local_c @ direction, kind="stable")[::COARSE_FACTOR][:count_c]
+    if count_r == count_c:
+        col_c, u_c, _, _, _ = solve_geometric(local_r[sub_r], local_c[sub_c], objective, k=k)
+    else:
+        col_c, u_c, _, _, _ = solve_rectangular(local_r[sub_r], local_c[sub_c], objective, k=k)
+    owner_of_coarse = np.full(count_c, -1, dtype=np.int64)
+    owner_of_coarse[col_c] = np.arange(count_r)
+    _, nearest_coarse = cKDTree(local_c[sub_c]).query(local_c, workers=-1)
+    owner = owner_of_coarse[nearest_coarse]
+    owned = owner >= 0
+    labels = np.zeros(m)
+    labels[owned] = _objective_costs(objective, local_r[sub_r[owner[owned]]], local_c[owned]) - u_c[owner[owned]]
+    _, nearest_row = cKDTree(local_r[sub_r]).query(local_r, workers=-1)
+    anchor = sub_c[col_c[nearest_row]]
+    _, around = cKDTree(local_c).query(local_c[anchor], k=min(k, m), workers=-1)
+    around = around.reshape(n, -1)
+    return labels, np.repeat(np.arange(n), around.shape[1]), around.reshape(-1)
+
+
+def _cold_pairs(local_r, local_c, objective, k, lifted, col_term):
+    n, m = local_r.shape[0], local_c.shape[0]
+    near_r, near_c, kth = _knn_pairs(local_r, local_c, k)
+    norm_r, norm_c, _ = _knn_pairs(_normalised(local_r), _normalised(local_c), k)
+    rank_r, rank_c, first_cols, _ = _scaled_rank_pairs(local_r, local_c)
+    missed = np.ones(m, dtype=bool)
+    missed[first_cols] = False
+    dummy_r, dummy_c = _dummy_pairs(local_r, local_c, np.nonzero(missed)[0])
+    parts_r, parts_c = [near_r, norm_r, rank_r, dummy_r], [near_c, norm_c, rank_c, dummy_c]
+    state = None
+    if n >= MULTISCALE_MIN:
+        labels, coarse_r, coarse_c = _coarse_start(local_r, local_c, objective, 2 * k)
+        parts_r.append(coarse_r)
+        parts_c.append(coarse_c)
+        state = (np.full(m, -1, dtype=np.int64), labels)
+        if lifted is not None:  # the columns each row prefers at the coarse prices
+            best, _ = lifted.best(labels - col_term, k)
+            parts_r.append(np.repeat(np.arange(n), best.shape[1]))
+            parts_c.append(best.reshape(-1))
+    return _unique_sorted(np.concatenate(parts_r) * m + np.concatenate(parts_c)), state, kth
+
+
+def _warm_pairs(local_r, local_c, squared, warm, lifted, row_term, col_term):
+    """The previous (extended) matching, which is perfect, and each row's few best columns: for
+    ``sum_squared`` at labels 0 when (almost) every row still holds its nearest column (formation
+    keeping: the matching is then optimal nearly as it is), else at the previous labels."""
+    n, m = local_r.shape[0], local_c.shape[0]
+    col_of_row, v = np.asarray(warm[0], np.int64), np.asarray(warm[1], float)
+    k = min(WARM_SQUARED_CANDIDATES, m)
+    kth = None
+    if squared:
+        best, value = held_nearest(local_r, local_c, col_of_row[:n], k)
+        if np.mean(best[:, 0] == col_of_row[:n]) >= NEAREST_HELD_SHARE:
+            v = np.zeros(m)  # reduced costs are the squared distances: the certificate's bound for free
+            lifted.remember(v - col_term, value[:, 0] - row_term)
+        else:
+            best, _ = lifted.best(v - col_term, k)
+    else:
+        kth, best = cKDTree(local_c).query(local_r, k=k, workers=-1)
+        kth, best = kth.reshape(n, k)[:, -1], best.reshape(n, k)
+    rows = np.concatenate([np.arange(m), np.repeat(np.arange(n), best.shape[1])])
+    cols = np.concatenate([col_of_row, best.reshape(-1)])
+    return _unique_sorted(rows * m + cols), (col_of_row, v), kth
+
+
+def solve_rectangular(rows, columns, objective, warm=None, k=CANDIDATES_PER_POINT, rtol=1e-12):
+    """Exact minimum of ``sum_i C[i, σ(i)]`` over injective ``σ`` (every row matched), certified.
+
+    Parameters
+    ----------
+    rows : (n, 3) float64 — m; columns : (m, 3) float64 — m, with n < m, validated
+    objective : Objective.SUM (``C = |a - b|``) or Objective.SUM_SQUARED (``|a - b|²``)
+    warm : (extended col_of_row (m,), column labels (m,)), optional — a previous result's state
+
+    Returns
+    -------
+    col_of_row : (n,) int64; row_duals : (n,); column_duals : (m,) — labels with every column
+    label <= 0 and 0 on the empty columns; state : the extended (col_of_row, labels) for warm
+    starts; stats : dict (rounds, edges, augmented, added)
+    """
+    n, m = rows.shape[0], columns.shape[0]
+    squared = objective is Objective.SUM_SQUARED
+    origin = columns.mean(axis=0)
+    local_r, local_c = rows - origin, columns - origin
+    # |a_i - b_j|² = K_ij + row_term_i + col_term_j with K_ij = -2 ã_i·b̃_j (each set centred on its
+    # own mean): the 4-D queries run on the centred sets, where they are fast
+    p_c, s_c, row_term, col_term = centred_terms(local_r, local_c)
+    lifted = LiftedQueries(p_c, s_c) if squared else None
+    if warm is None:
+        pairs, state, kth = _cold_pairs(local_r, local_c, objective, k, lifted, col_term)
+    else:
+        pairs, state, kth = _warm_pairs(local_r, local_c, squared, warm, lifted, row_term, col_term)
+    stats = {"rounds": 0, "edges": 0, "augmented": 0, "added": 0}
+    for round_index in range(MAX_ROUNDS):
+        keep = min(m, VIOLATORS_PER_ROW << (round_index // 2))
+        edge_rows, edge_cols = pairs // m, pairs % m
+        real = edge_rows < n
+        costs = np.zeros(pairs.size)
+        gap = local_r[edge_rows[real]] - local_c[edge_cols[real]]
+        costs[real] = np.einsum("ij,ij->i", gap, gap)
+        if not squared:
+            costs[real] = np.sqrt(costs[real])
+        solved = sparse_solve(m, edge_rows, edge_cols, costs, warm=state)
+        if solved is None:  # cannot happen: rank pairs and dummies hold a perfect matching
+            raise RuntimeError("candidate graph has no perfect matching")
+        col_of_row, v, u, augmented = solved
+        stats["rounds"] += 1
+        stats["edges"] = int(pairs.size)
+        stats["augmented"] += augmented
+        tol = rtol * max(1.0, float(np.abs(costs).max()))
+        if squared:
+            bad_r, bad_c = lifted.violators(u[:n] - row_term, v - col_term, tol, keep)
+        else:
+            bad_r, bad_c = distance_violators(local_r, local_c, u[:n], v, kth, tol, keep)
+        dummy_bad_r, dummy_bad_c = _dummy_violators(n, u, v, tol, keep)
+        keys = np.concatenate([bad_r, dummy_bad_r]) * m + np.concatenate([bad_c, dummy_bad_c])
+        pairs = join_pairs(pairs, keys, stats)
+        if pairs is None:
+            break
+        state = (col_of_row, v)
+    else:
+        raise RuntimeError(f"no certificate after {MAX_ROUNDS} rounds")
+    top = v[col_of_row[n:]].max() if m > n else v.max()
+    return col_of_row[:n], u[:n] + top, v - top, (col_of_row, v), stats

@@ -1,0 +1,113 @@
+"""Rectangular problems and formation keeping on the sparse path: exact against scipy, certified."""
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy.optimize import linear_sum_assignment as scipy_lsa
+
+import swarmshape.assignment.rectangular as rectangular
+from swarmshape.assignment import SPARSE_MIN_DRONES, Objective, assign, cost_matrix, verify, verify_points
+from swarmshape.assignment.keeping import _LastNeighbours, held_nearest
+from swarmshape.formations import grid_formation, sphere_formation, v_formation
+
+
+def rectangular_instances(n, m, rng):
+    yield "uniform", rng.random((n, 3)) * 100, rng.random((m, 3)) * 100
+    yield "cloud to far V", rng.normal(0, 200, (n, 3)), v_formation(m).offsets + [3000.0, 500.0, 0.0]
+    grid = grid_formation(n, columns=max(1, int(np.sqrt(n))), spacing_m=2.5).offsets
+    yield "ground grid to sky sphere", grid, sphere_formation(m, radius_m=30).offsets + [0, 0, 60.0]
+    yield "ties", rng.integers(0, 4, (n, 3)).astype(float), rng.integers(0, 4, (m, 3)).astype(float)
+
+
+@pytest.mark.parametrize("objective", [Objective.SUM, Objective.SUM_SQUARED])
+@pytest.mark.parametrize("n, m", [(3, 5), (40, 41), (150, 260), (390, 400)])
+def test_rectangular_solver_is_optimal_and_its_duals_certify_it(objective, n, m):
+    rng = np.random.default_rng(n + m)
+    for name, rows, columns in rectangular_instances(n, m, rng):
+        cost = cost_matrix(rows, columns, objective)
+        col_of_row, u, v, _, _ = rectangular.solve_rectangular(rows, columns, objective)
+        assert np.unique(col_of_row).size == n, name
+        assert cost[np.arange(n), col_of_row].sum() == pytest.approx(cost[scipy_lsa(cost)].sum(), rel=1e-12, abs=1e-9)
+        scale = 1e-9 * max(1.0, np.abs(cost).max())
+        assert (cost - u[:, None] - v[None, :]).min() >= -scale, name
+        empty = np.ones(m, dtype=bool)
+        empty[col_of_row] = False
+        assert v.max() <= scale and np.abs(v[empty]).max() <= scale, name  # the rectangular LP's signs
+
+
+def test_a_too_sparse_first_rectangular_graph_is_repaired(monkeypatch):
+    monkeypatch.setattr(rectangular, "DUMMY_BAND", 1)
+    rng = np.random.default_rng(4)
+    rows, columns = rng.normal(0, 200, (200, 3)), v_formation(260).offsets + [2000.0, 0, 0]
+    cost = cost_matrix(rows, columns, Objective.SUM)
+    col_of_row, _, _, _, stats = rectangular.solve_rectangular(rows, columns, Objective.SUM, k=1)
+    assert stats["rounds"] > 1 and stats["added"] > 0
+    assert cost[np.arange(200), col_of_row].sum() == pytest.approx(cost[scipy_lsa(cost)].sum(), rel=1e-12)
+
+
+@pytest.mark.parametrize("objective", ["sum", "sum_squared"])
+@pytest.mark.parametrize("lost", [-30, 30])  # 30 spare drones / 30 empty slots
+def test_assign_solves_rectangular_problems_sparse_cold_and_warm(objective, lost):
+    rng = np.random.default_rng(7)
+    n = SPARSE_MIN_DRONES + 200
+    slots = sphere_formation(n, radius_m=60).offsets + [0, 0, 80.0]
+    positions = grid_formation(n, columns=35, spacing_m=2.5).offsets
+    if lost > 0:
+        positions = positions[rng.permutation(n)[: n - lost]]
+    else:
+        slots = slots[: n + lost]
+    cost = cost_matrix(positions, slots, objective)
+    result = assign(positions, slots, objective=objective)
+    assert result.method == "sparse"
+    assert result.cost == pytest.approx(cost[scipy_lsa(cost)].sum(), rel=1e-12)
+    assert (result.slot_of >= 0).sum() == min(positions.shape[0], slots.shape[0])
+    assert verify(cost, result) and verify_points(positions, slots, result)
+    # formation keeping: drones at their slots, the formation moves 0.5 m; then the drones fly on
+    at_slots = positions.copy()
+    assigned = result.slot_of >= 0
+    at_slots[assigned] = slots[result.slot_of[assigned]] + rng.normal(0, 0.3, (assigned.sum(), 3))
+    previous = assign(at_slots, slots, objective=objective)
+    for step in range(3):
+        at_slots, slots = at_slots + [0.5, 0, 0] + rng.normal(0, 0.05, at_slots.shape), slots + [0.5, 0, 0]
+        warm = assign(at_slots, slots, objective=objective, warm_start=previous)
+        moved_cost = cost_matrix(at_slots, slots, objective)
+        assert warm.cost == pytest.approx(moved_cost[scipy_lsa(moved_cost)].sum(), rel=1e-12)
+        assert verify_points(at_slots, slots, warm)
+        previous = warm
+
+
+def test_verify_points_rejects_a_rectangular_result_that_leaves_a_cheaper_slot_empty():
+    rng = np.random.default_rng(8)
+    slots = sphere_formation(1500, radius_m=60).offsets
+    positions = slots[rng.permutation(1500)[:1400]] + rng.normal(0, 0.3, (1400, 3))
+    result = assign(positions, slots, objective="sum_squared")
+    assert result.method == "sparse" and verify_points(positions, slots, result)
+    empty = np.setdiff1d(np.arange(1500), result.slot_of)
+    moved = result.slot_of.copy()
+    moved[0] = empty[0]  # still a valid matching, but not optimal, and its duals no longer fit
+    from dataclasses import replace
+    assert not verify_points(positions, slots, replace(result, slot_of=moved))
+    labels = result.slot_duals.copy()
+    labels[empty[0]] = -1.0  # an empty slot must keep label 0
+    assert not verify_points(positions, slots, replace(result, slot_duals=labels))
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1), noise=st.floats(0.0, 3.0), shift=st.floats(0.0, 0.4))
+def test_held_nearest_is_the_exact_nearest_slot(seed, noise, shift):
+    """Neighbour lists of the held slot give the nearest slot exactly, also reused after the slots
+    moved a little (reach lowered by twice the shift) and for drones far from their slot."""
+    rng = np.random.default_rng(seed)
+    slots = rng.random((300, 3)) * 40
+    held = rng.permutation(300)[:250]
+    points = slots[held] + rng.normal(0, noise, (250, 3))
+    points[:5] += 30.0  # a few drones far from their slot: the tree answers those
+    import swarmshape.assignment.keeping as keeping
+    keeping._LAST = _LastNeighbours()
+    held_nearest(points, slots, held, 3)  # caches the lists for these slots
+    moved = slots + rng.uniform(-1, 1, slots.shape) * shift / np.sqrt(3)
+    best, value = held_nearest(points, moved, held, 3)
+    squared = ((points[:, None, :] - moved[None, :, :]) ** 2).sum(axis=2)
+    assert np.allclose(value[:, 0], squared.min(axis=1), rtol=1e-12, atol=1e-9)
+    assert np.allclose(squared[np.arange(250), best[:, 0]], squared.min(axis=1), rtol=1e-12, atol=1e-9)
