@@ -111,3 +111,61 @@ def test_held_nearest_is_the_exact_nearest_slot(seed, noise, shift):
     squared = ((points[:, None, :] - moved[None, :, :]) ** 2).sum(axis=2)
     assert np.allclose(value[:, 0], squared.min(axis=1), rtol=1e-12, atol=1e-9)
     assert np.allclose(squared[np.arange(250), best[:, 0]], squared.min(axis=1), rtol=1e-12, atol=1e-9)
+
+
+# --- the bottleneck objective without a matrix ---------------------------------------------------
+
+from dataclasses import replace  # noqa: E402
+
+from swarmshape.assignment.bottleneck_scale import saturates_within, solve_bottleneck_points  # noqa: E402
+
+
+@pytest.mark.parametrize("n, m", [(4, 4), (60, 60), (50, 80), (300, 300)])
+def test_matrix_free_bottleneck_equals_the_dense_one(n, m):
+    rng = np.random.default_rng(10 * n + m)
+    for name, rows, columns in rectangular_instances(n, m, rng):
+        dense = assign(rows, columns, objective="bottleneck")  # below the switch: the dense path
+        assert dense.method == "dense"
+        col_of_row, u, v, longest, _ = solve_bottleneck_points(rows, columns)
+        distance = cost_matrix(rows, columns, "sum")
+        moved = distance[np.arange(n), col_of_row]
+        assert np.unique(col_of_row).size == n, name
+        assert longest == pytest.approx(dense.cost, rel=1e-12) and moved.max() == pytest.approx(dense.cost, rel=1e-12)
+        assert moved.sum() == pytest.approx(dense.total_distance_m, rel=1e-12, abs=1e-9), name  # the tie-break
+        allowed = distance <= longest * (1 + 1e-9)
+        assert np.where(allowed, distance - u[:, None] - v[None, :], 0.0).min() >= -1e-9 * distance.max(), name
+
+
+def test_saturates_within_is_hall_on_a_small_example():
+    rows = np.array([[0.0, 0, 0], [1.0, 0, 0]])
+    columns = np.array([[0.0, 0.5, 0], [10.0, 0, 0]])
+    assert not saturates_within(rows, columns, 5.0)[0]  # both rows only reach column 0
+    ok, match = saturates_within(rows, columns, 10.0)
+    assert ok and sorted(match.tolist()) == [0, 1]
+    assert not saturates_within(rows, columns, 9.0, strict=True)[0]
+
+
+@pytest.mark.parametrize("lost", [0, 40, -40])
+def test_assign_bottleneck_at_scale_is_sparse_exact_and_verified(lost):
+    rng = np.random.default_rng(11)
+    n = SPARSE_MIN_DRONES + 100
+    grid = grid_formation(n, columns=33, spacing_m=2.5).offsets
+    slots = sphere_formation(n, radius_m=50).offsets + [0, 0, 70.0]
+    positions = grid[rng.permutation(n)[: n - lost]] if lost > 0 else grid
+    slots = slots[: n + lost] if lost < 0 else slots
+    result = assign(positions, slots, objective="bottleneck")
+    assert result.method == "sparse"
+    cost = cost_matrix(positions, slots, "bottleneck")
+    assert verify(cost, result) and verify_points(positions, slots, result)
+    dense = assign(positions[:999], slots[:999], objective="bottleneck")  # a dense reference below the switch
+    assert dense.method == "dense" and verify(cost[:999, :999], dense)
+    # a matching whose longest move is not least is rejected, and so are wrong duals or a wrong cost
+    assigned = np.nonzero(result.slot_of >= 0)[0]
+    worse = result.slot_of.copy()
+    i, j = assigned[0], assigned[1]
+    worse[[i, j]] = worse[[j, i]]
+    assert not verify_points(positions, slots, replace(result, slot_of=worse))
+    assert not verify_points(positions, slots, replace(result, cost=result.cost * 0.999))
+    labels = result.slot_duals.copy()
+    labels[result.slot_of[assigned[5]]] += 1.0
+    assert not verify_points(positions, slots, replace(result, slot_duals=labels))

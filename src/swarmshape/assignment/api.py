@@ -8,6 +8,7 @@ import numpy as np
 
 from . import km
 from .bottleneck import bottleneck_threshold
+from .bottleneck_scale import solve_bottleneck_points
 from .costs import Objective, Transform, cost_matrix, paper_weights
 from .lsa import solve_oriented
 from .rectangular import extended_state, solve_rectangular
@@ -15,9 +16,10 @@ from .scale import solve_geometric
 
 __all__ = ["Assignment", "assign", "validate_points", "SPARSE_MIN_DRONES"]
 
-#: From this many drones on (square problems, objectives sum and sum_squared, no forbidden pairs
-#: or priorities) ``assign`` solves on a sparse candidate graph with an all-pairs certificate
-#: instead of the dense matrix: measured crossover, see ``benchmarks/bench_scale.py``.
+#: From this many drones or slots on (all three objectives, square or rectangular; not with
+#: forbidden pairs, priorities or the paper's transform) ``assign`` solves on a sparse candidate
+#: graph with an all-pairs certificate instead of the dense matrix: measured crossover, see
+#: ``benchmarks/bench_scale.py``.
 SPARSE_MIN_DRONES = 1000
 #: Warm starts of the ``sum`` objective stay dense up to this size: without the 4-D query the sparse
 #: certificate needs more rounds, and the dense warm start is faster below it (measured).
@@ -203,8 +205,9 @@ def assign(positions, slots, *, objective: Objective | str = Objective.SUM,
     warm = _usable_warm_start(warm_start, n, m, objective, transform, priority)
     sparse_size = max(n, m) >= SPARSE_MIN_DRONES and (warm is None or objective is Objective.SUM_SQUARED
                                               or n >= SPARSE_WARM_DISTANCE_MIN)
-    if (sparse_size and forbidden is None and priority is None
-            and transform is Transform.EXACT and objective is not Objective.BOTTLENECK):
+    if sparse_size and forbidden is None and priority is None and transform is Transform.EXACT:
+        if objective is Objective.BOTTLENECK:
+            return _sparse_bottleneck_assign(positions, slots)
         if n == m:
             return _sparse_assign(positions, slots, objective, warm)
         return _sparse_rectangular_assign(positions, slots, objective, warm)
@@ -251,6 +254,20 @@ def _sparse_rectangular_assign(positions, slots, objective, warm):
         labels = warm.drone_duals if transposed else warm.slot_duals
         previous = (extended_state(col_of_row, columns.shape[0]), labels)
     col_of_row, row_duals, column_duals, _, stats = solve_rectangular(rows, columns, objective, previous)
+    return _oriented_result(positions, slots, objective, transposed, col_of_row, row_duals, column_duals,
+                            int(stats["augmented"]))
+
+
+def _sparse_bottleneck_assign(positions, slots):
+    """The bottleneck objective without a matrix (see :mod:`.bottleneck_scale`)."""
+    transposed = positions.shape[0] > slots.shape[0]
+    rows, columns = (slots, positions) if transposed else (positions, slots)
+    col_of_row, row_duals, column_duals, _, stats = solve_bottleneck_points(rows, columns)
+    return _oriented_result(positions, slots, Objective.BOTTLENECK, transposed, col_of_row, row_duals,
+                            column_duals, int(stats["tie_break"]["augmented"]))
+
+
+def _oriented_result(positions, slots, objective, transposed, col_of_row, row_duals, column_duals, augmented):
     if transposed:
         slot_of = np.full(positions.shape[0], -1, dtype=np.int64)
         slot_of[col_of_row] = np.arange(slots.shape[0])
@@ -260,10 +277,10 @@ def _sparse_rectangular_assign(positions, slots, objective, warm):
     assigned = np.nonzero(slot_of >= 0)[0]
     gap = slots[slot_of[assigned]] - positions[assigned]
     moved = np.sqrt(np.einsum("ij,ij->i", gap, gap))
-    cost = float(moved.sum() if objective is Objective.SUM else np.dot(moved, moved))
-    return Assignment(slot_of=slot_of, cost=cost, objective=objective, transform=Transform.EXACT,
+    cost = {Objective.SUM: moved.sum(), Objective.SUM_SQUARED: np.dot(moved, moved)}.get(objective, moved.max())
+    return Assignment(slot_of=slot_of, cost=float(cost), objective=objective, transform=Transform.EXACT,
                       drone_duals=drone_duals, slot_duals=slot_duals, total_distance_m=float(moved.sum()),
-                      max_distance_m=float(moved.max()), n_reaugmented=int(stats["augmented"]),
+                      max_distance_m=float(moved.max()), n_reaugmented=augmented,
                       solver_slot_duals=slot_duals, method="sparse")
 
 

@@ -6,6 +6,7 @@ import numpy as np
 
 from .api import Assignment, validate_points
 from .bottleneck import has_matching_below
+from .bottleneck_scale import saturates_within
 from .costs import Objective, Transform, cost_matrix, paper_weights
 from .violations import all_pairs_violations
 
@@ -101,14 +102,27 @@ def _rectangular_signs(u, v, slot_of, slots_used, scale) -> bool:
     return True
 
 
+def _shorter_matching_exists(positions, slots, slot_of, threshold):
+    """True if ``min(N, M)`` pairs all shorter than ``threshold`` (m) can be matched."""
+    slot_of = np.asarray(slot_of, dtype=np.int64)
+    if positions.shape[0] <= slots.shape[0]:
+        return saturates_within(positions, slots, threshold, slot_of, strict=True)[0]
+    drone_of_slot = np.full(slots.shape[0], -1, dtype=np.int64)
+    drone_of_slot[slot_of[slot_of >= 0]] = np.nonzero(slot_of >= 0)[0]
+    return saturates_within(slots, positions, threshold, drone_of_slot, strict=True)[0]
+
+
 def verify_points(positions, slots, assignment: Assignment, *, rtol: float = 1e-9) -> bool:
     """:func:`verify` over *all* pairs without the N×M matrix: O(N·M) time, O(N + M) memory.
 
-    For ``sum`` and ``sum_squared`` results (dense or sparse, square or not) it checks the same
-    conditions as :func:`verify` — a valid matching, dual feasibility ``C_ij - u_i - v_j >= -tol``
-    for every pair (a compiled loop over all slots per drone, computing ``C_ij`` from the
-    coordinates), equality on matched pairs and the rectangular sign conditions. Other objectives
-    and transforms build the matrix and call :func:`verify`.
+    For every objective (dense or sparse, square or not) it checks the same conditions as
+    :func:`verify` — a valid matching, dual feasibility ``C_ij - u_i - v_j >= -tol`` for every
+    pair (a compiled loop over all slots per drone, computing ``C_ij`` from the coordinates),
+    equality on matched pairs and the rectangular sign conditions. For ``bottleneck`` also: the
+    claimed cost is the matching's longest move ``t``, no row-saturating matching uses only pairs
+    shorter than ``t`` (Hopcroft–Karp over the implicit graph of those pairs, O(N·M) time per
+    phase, O(N + M) memory), and the duals are checked on the pairs ``<= t`` only (the
+    tie-break). The paper's transform builds the matrix and calls :func:`verify`.
 
     Parameters
     ----------
@@ -118,7 +132,7 @@ def verify_points(positions, slots, assignment: Assignment, *, rtol: float = 1e-
     """
     positions = validate_points(positions, "positions", "drone")
     slots = validate_points(slots, "slots", "slot")
-    if assignment.objective is Objective.BOTTLENECK or assignment.transform is Transform.PAPER:
+    if assignment.transform is Transform.PAPER:
         return verify(cost_matrix(positions, slots, assignment.objective), assignment, rtol=rtol)
     if assignment.drone_duals is None or assignment.slot_duals is None:
         raise ValueError("assignment: has no duals (made with slot_priority), cannot be certified")
@@ -135,7 +149,15 @@ def verify_points(positions, slots, assignment: Assignment, *, rtol: float = 1e-
     scale = rtol * max(1.0, float(np.abs(matched).max(initial=0.0)), float(np.abs(u).max()), float(np.abs(v).max()))
     if np.abs(matched - u[assigned] - v[slots_used]).max(initial=0.0) > scale:
         return False
-    worst, _ = all_pairs_violations(positions - origin, slots - origin, u, v, squared, scale, keep=1)
+    longest = np.inf
+    if assignment.objective is Objective.BOTTLENECK:
+        longest = float(matched.max(initial=0.0))
+        if not abs(longest - assignment.cost) <= scale or _shorter_matching_exists(
+                positions - origin, slots - origin, assignment.slot_of, longest - scale):
+            return False
+        longest += scale
+    worst, _ = all_pairs_violations(positions - origin, slots - origin, u, v, squared, scale, keep=1,
+                                    longest=longest)
     if worst.min() < -scale:
         return False
     return _rectangular_signs(u, v, np.asarray(assignment.slot_of), slots_used, scale)

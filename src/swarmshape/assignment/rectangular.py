@@ -30,7 +30,7 @@ from scipy.spatial import cKDTree
 from .costs import Objective
 from .scale import (CANDIDATES_PER_POINT, COARSE_FACTOR, MAX_ROUNDS, MULTISCALE_MIN, NEAREST_HELD_SHARE,
                     WARM_SQUARED_CANDIDATES, _knn_pairs, _normalised, _objective_costs, _unique_sorted,
-                    centred_terms, join_pairs, solve_geometric)
+                    centred_terms, join_pairs, restrict, solve_geometric)
 from .keeping import held_nearest
 from .sparse_km import sparse_solve
 from .violations import VIOLATORS_PER_ROW, LiftedQueries, distance_violators
@@ -155,7 +155,8 @@ def _warm_pairs(local_r, local_c, squared, warm, lifted, row_term, col_term):
     return _unique_sorted(rows * m + cols), (col_of_row, v), kth
 
 
-def solve_rectangular(rows, columns, objective, warm=None, k=CANDIDATES_PER_POINT, rtol=1e-12):
+def solve_rectangular(rows, columns, objective, warm=None, k=CANDIDATES_PER_POINT, rtol=1e-12, limit=None,
+                      seed=None):
     """Exact minimum of ``sum_i C[i, σ(i)]`` over injective ``σ`` (every row matched), certified.
 
     Parameters
@@ -163,6 +164,7 @@ def solve_rectangular(rows, columns, objective, warm=None, k=CANDIDATES_PER_POIN
     rows : (n, 3) float64 — m; columns : (m, 3) float64 — m, with n < m, validated
     objective : Objective.SUM (``C = |a - b|``) or Objective.SUM_SQUARED (``|a - b|²``)
     warm : (extended col_of_row (m,), column labels (m,)), optional — a previous result's state
+    limit, seed : as in :func:`.scale.solve_geometric` (``seed`` (n,): the real rows' columns)
 
     Returns
     -------
@@ -182,6 +184,9 @@ def solve_rectangular(rows, columns, objective, warm=None, k=CANDIDATES_PER_POIN
         pairs, state, kth = _cold_pairs(local_r, local_c, objective, k, lifted, col_term)
     else:
         pairs, state, kth = _warm_pairs(local_r, local_c, squared, warm, lifted, row_term, col_term)
+    if seed is not None:
+        seeded = extended_state(seed, m)
+        pairs = _unique_sorted(np.concatenate([pairs, np.arange(m) * m + seeded]))
     stats = {"rounds": 0, "edges": 0, "augmented": 0, "added": 0}
     for round_index in range(MAX_ROUNDS):
         keep = min(m, VIOLATORS_PER_ROW << (round_index // 2))
@@ -192,6 +197,8 @@ def solve_rectangular(rows, columns, objective, warm=None, k=CANDIDATES_PER_POIN
         costs[real] = np.einsum("ij,ij->i", gap, gap)
         if not squared:
             costs[real] = np.sqrt(costs[real])
+        if limit is not None:  # dummy edges (cost 0) always stay
+            pairs, edge_rows, edge_cols, costs = restrict(pairs, edge_rows, edge_cols, costs, limit)
         solved = sparse_solve(m, edge_rows, edge_cols, costs, warm=state)
         if solved is None:  # cannot happen: rank pairs and dummies hold a perfect matching
             raise RuntimeError("candidate graph has no perfect matching")
@@ -203,7 +210,8 @@ def solve_rectangular(rows, columns, objective, warm=None, k=CANDIDATES_PER_POIN
         if squared:
             bad_r, bad_c = lifted.violators(u[:n] - row_term, v - col_term, tol, keep)
         else:
-            bad_r, bad_c = distance_violators(local_r, local_c, u[:n], v, kth, tol, keep)
+            bad_r, bad_c = distance_violators(local_r, local_c, u[:n], v, kth, tol, keep,
+                                              np.inf if limit is None else limit)
         dummy_bad_r, dummy_bad_c = _dummy_violators(n, u, v, tol, keep)
         keys = np.concatenate([bad_r, dummy_bad_r]) * m + np.concatenate([bad_c, dummy_bad_c])
         pairs = join_pairs(pairs, keys, stats)

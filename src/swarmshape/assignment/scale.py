@@ -222,7 +222,16 @@ def _warm_pairs(positions, slots, objective, p_c, s_c, warm, lifted):
     return _unique_sorted(np.concatenate(rows) * n + np.concatenate(cols)), (col_of_row, v), kth
 
 
-def solve_geometric(positions, slots, objective, warm=None, k=CANDIDATES_PER_POINT, rtol=1e-12):
+def restrict(pairs, rows, cols, costs, limit):
+    """The edges no longer than ``limit`` (all of them when ``limit`` is None)."""
+    if limit is None:
+        return pairs, rows, cols, costs
+    allowed = costs <= limit
+    return pairs[allowed], rows[allowed], cols[allowed], costs[allowed]
+
+
+def solve_geometric(positions, slots, objective, warm=None, k=CANDIDATES_PER_POINT, rtol=1e-12, limit=None,
+                    seed=None):
     """Exact minimum of ``sum_i C[i, σ(i)]`` over all perfect matchings, certified over all pairs.
 
     Parameters
@@ -231,6 +240,8 @@ def solve_geometric(positions, slots, objective, warm=None, k=CANDIDATES_PER_POI
     objective : Objective.SUM or Objective.SUM_SQUARED
     warm : (col_of_row, solver_slot_duals), optional — a previous solution of the same form
     k : int — candidates per point and direction
+    limit : float, optional — only pairs with cost ``<= limit`` are allowed (``sum`` only: the
+        bottleneck's tie-break); then ``seed`` (N,) must be a perfect matching within it
 
     Returns
     -------
@@ -247,6 +258,8 @@ def solve_geometric(positions, slots, objective, warm=None, k=CANDIDATES_PER_POI
         pairs, state, kth = _cold_pairs(positions, slots, objective, p_c, s_c, col_term, k)
     else:
         pairs, state, kth = _warm_pairs(positions, slots, objective, p_c, s_c, warm, lifted)
+    if seed is not None:
+        pairs = _unique_sorted(np.concatenate([pairs, np.arange(n) * n + np.asarray(seed, np.int64)]))
     stats = {"rounds": 0, "edges": 0, "augmented": 0, "added": 0}
     origin = slots.mean(axis=0)
     drone_near = slot_near = None
@@ -257,6 +270,7 @@ def solve_geometric(positions, slots, objective, warm=None, k=CANDIDATES_PER_POI
         keep = min(n, VIOLATORS_PER_ROW << (round_index // 2))
         rows, cols = pairs // n, pairs % n
         costs = _edge_costs(objective, rows, cols, positions, slots, p_c, s_c)
+        pairs, rows, cols, costs = restrict(pairs, rows, cols, costs, limit)
         solved = sparse_solve(n, rows, cols, costs, warm=state)
         if solved is None:  # cannot happen: the rank pairs are perfect matchings
             raise RuntimeError("candidate graph has no perfect matching")
@@ -269,7 +283,8 @@ def solve_geometric(positions, slots, objective, warm=None, k=CANDIDATES_PER_POI
         if squared:
             bad_rows, bad_cols = lifted.violators(u, v, tol, keep)
         else:
-            bad_rows, bad_cols = distance_violators(local_p, local_s, u, v, kth, tol, keep)
+            bad_rows, bad_cols = distance_violators(local_p, local_s, u, v, kth, tol, keep,
+                                                    np.inf if limit is None else limit)
         if bad_rows.size == 0:
             break
         if NEIGHBOUR_PARTNERS and (warm is None or not squared or round_index >= 1):

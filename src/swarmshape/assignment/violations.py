@@ -38,7 +38,7 @@ def _keep_most_violated(best_values, best_slots, reduced, slot):
 
 
 @njit(cache=True, parallel=True)
-def _violations_kernel(positions, slots, u, v, squared, tol, rows, keep):
+def _violations_kernel(positions, slots, u, v, squared, tol, rows, keep, longest):
     """For each row in ``rows``: its smallest reduced cost and up to ``keep`` violating slots."""
     count = rows.size
     worst = np.empty(count)
@@ -56,6 +56,8 @@ def _violations_kernel(positions, slots, u, v, squared, tol, rows, keep):
             c = dx * dx + dy * dy + dz * dz
             if not squared:
                 c = np.sqrt(c)
+                if c > longest:
+                    continue
             reduced = c - u[i] - v[j]
             if reduced < smallest:
                 smallest = reduced
@@ -68,7 +70,7 @@ def _violations_kernel(positions, slots, u, v, squared, tol, rows, keep):
 
 
 @njit(cache=True, parallel=True)
-def _prefix_violations_kernel(positions, slots_by_v, v_by_v, order, u, bound, tol, rows, keep):
+def _prefix_violations_kernel(positions, slots_by_v, v_by_v, order, u, bound, tol, rows, keep, longest):
     """Like ``_violations_kernel`` for ``|p - s|``, but a row only scans the slots whose label
     exceeds ``bound_i - u_i - tol``: slots are sorted by label, largest first, and a slot outside
     the row's candidates (all at distance >= ``bound_i``) can only violate if ``v_j`` does."""
@@ -86,37 +88,42 @@ def _prefix_violations_kernel(positions, slots_by_v, v_by_v, order, u, bound, to
             dx = px - slots_by_v[q, 0]
             dy = py - slots_by_v[q, 1]
             dz = pz - slots_by_v[q, 2]
-            reduced = np.sqrt(dx * dx + dy * dy + dz * dz) - u[i] - v_by_v[q]
-            if reduced < -tol:
+            distance = np.sqrt(dx * dx + dy * dy + dz * dz)
+            reduced = distance - u[i] - v_by_v[q]
+            if reduced < -tol and distance <= longest:
                 _keep_most_violated(best_values, best_slots, reduced, order[q])
         for r in range(keep):
             found[k, r] = best_slots[r]
     return found
 
 
-def distance_violators(local_p, local_s, u, v, kth, tol, keep):
+def distance_violators(local_p, local_s, u, v, kth, tol, keep, limit=np.inf):
     """(rows, cols) of violated pairs for ``sum``: rows cleared by the bound are skipped, the others
-    scan only the slots whose label could make a pair outside their candidates violate."""
+    scan only the slots whose label could make a pair outside their candidates violate. Pairs
+    longer than ``limit`` (m) are not allowed and never violate."""
     rows = np.nonzero(kth - u - v.max() < -tol)[0]
     if rows.size == 0:
         return rows, rows
     order = np.argsort(-v, kind="stable")
     found = _prefix_violations_kernel(np.ascontiguousarray(local_p), np.ascontiguousarray(local_s[order]),
-                                      np.ascontiguousarray(v[order]), order, u, kth[rows], tol, rows, keep)
+                                      np.ascontiguousarray(v[order]), order, u, kth[rows], tol, rows, keep, float(limit))
     has = found >= 0
     return np.repeat(rows, has.sum(axis=1)), found[has]
 
 
-def all_pairs_violations(positions, slots, u, v, squared: bool, tol: float, rows=None, keep=VIOLATORS_PER_ROW):
+def all_pairs_violations(positions, slots, u, v, squared: bool, tol: float, rows=None, keep=VIOLATORS_PER_ROW,
+                         longest=np.inf):
     """Exact smallest reduced cost ``min_j C_ij - u_i - v_j`` of each row in ``rows`` (default
     all) over *every* slot, and up to ``keep`` slots per row where it is below ``-tol``.
 
     ``C_ij = |p_i - s_j|`` or its square. O(N·M) time in a compiled parallel loop, O(N) memory.
+    With ``longest`` (distance costs only) pairs longer than it are not allowed and skipped.
     Pass coordinates translated by a common vector (costs do not change) to keep them small.
     """
     rows = np.arange(positions.shape[0]) if rows is None else np.asarray(rows, dtype=np.int64)
     return _violations_kernel(np.ascontiguousarray(positions, dtype=float), np.ascontiguousarray(slots, dtype=float),
-                              np.asarray(u, float), np.asarray(v, float), bool(squared), float(tol), rows, keep)
+                              np.asarray(u, float), np.asarray(v, float), bool(squared), float(tol), rows, keep,
+                              float(longest))
 
 
 class LiftedQueries:
