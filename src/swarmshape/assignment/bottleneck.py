@@ -15,31 +15,51 @@ from numba import njit
 
 from .km import InfeasibleError
 
-__all__ = ["bottleneck_threshold", "has_matching_below"]
+__all__ = ["bottleneck_threshold", "has_matching_below", "hopcroft_karp"]
+
+
+@njit(cache=True, inline="always")
+def _close(rows, columns, allowed, i, j, limit2, strict):
+    """Is ``(i, j)`` an edge: ``allowed[i, j]`` for a matrix, else a squared distance within the limit."""
+    if allowed.shape[0] > 0:
+        return allowed[i, j]
+    dx = rows[i, 0] - columns[j, 0]
+    dy = rows[i, 1] - columns[j, 1]
+    dz = rows[i, 2] - columns[j, 2]
+    d2 = dx * dx + dy * dy + dz * dz
+    return d2 < limit2 if strict else d2 <= limit2
 
 
 @njit(cache=True)
-def _saturates_rows(allowed):
-    """True if a matching covers every row of the boolean ``(n, m)`` matrix (Hopcroft–Karp)."""
-    n, m = allowed.shape
-    col_of_row = np.full(n, -1, dtype=np.int64)
-    row_of_col = np.full(m, -1, dtype=np.int64)
-    matched = 0
-    for i in range(n):  # greedy start
-        for j in range(m):
-            if allowed[i, j] and row_of_col[j] < 0:
-                col_of_row[i] = j
-                row_of_col[j] = i
-                matched += 1
-                break
+def hopcroft_karp(rows, columns, allowed, limit2, strict, col_of_row, row_of_col):
+    """Extend the matching (in place) to a maximum one; True if every row ends matched.
+
+    The edges are ``allowed`` (n, m) when it has rows, else implicit: the pairs of ``rows`` (n, 3)
+    and ``columns`` (m, 3) points whose squared distance is ``< limit2`` (``<=`` unless
+    ``strict``), never stored — each visited row scans the columns (O(N·M) per phase, O(N + M)
+    memory). Free rows first take a free column greedily, then Hopcroft–Karp phases run.
+    """
+    n = allowed.shape[0] if allowed.shape[0] > 0 else rows.shape[0]
+    m = allowed.shape[1] if allowed.shape[0] > 0 else columns.shape[0]
     unreached = n + 1
     layer = np.empty(n, dtype=np.int64)
     queue = np.empty(n, dtype=np.int64)
+    seen = np.zeros(m, dtype=np.bool_)
     next_col = np.empty(n, dtype=np.int64)
     stack = np.empty(n + 1, dtype=np.int64)
     via = np.empty(n + 1, dtype=np.int64)
-    while matched < n:
-        # BFS: layer the rows by alternating-path distance from the free rows.
+    free = 0
+    for i in range(n):  # greedy start
+        if col_of_row[i] >= 0:
+            continue
+        free += 1
+        for j in range(m):
+            if row_of_col[j] < 0 and _close(rows, columns, allowed, i, j, limit2, strict):
+                col_of_row[i] = j
+                row_of_col[j] = i
+                free -= 1
+                break
+    while free > 0:
         head = 0
         tail = 0
         for i in range(n):
@@ -49,26 +69,31 @@ def _saturates_rows(allowed):
                 tail += 1
             else:
                 layer[i] = unreached
-        reaches_free_col = False
+        for j in range(m):
+            seen[j] = False
+        found_layer = unreached
         while head < tail:
             i = queue[head]
             head += 1
+            if layer[i] >= found_layer:
+                break
             for j in range(m):
-                if allowed[i, j]:
-                    i2 = row_of_col[j]
-                    if i2 < 0:
-                        reaches_free_col = True
-                    elif layer[i2] == unreached:
-                        layer[i2] = layer[i] + 1
-                        queue[tail] = i2
-                        tail += 1
-        if not reaches_free_col:
+                if seen[j] or not _close(rows, columns, allowed, i, j, limit2, strict):
+                    continue
+                seen[j] = True
+                i2 = row_of_col[j]
+                if i2 < 0:
+                    found_layer = layer[i]
+                elif layer[i2] == unreached:
+                    layer[i2] = layer[i] + 1
+                    queue[tail] = i2
+                    tail += 1
+        if found_layer == unreached:
             return False
-        # DFS along the layers from each free row, iteratively.
         for i in range(n):
             next_col[i] = 0
         for root in range(n):
-            if col_of_row[root] >= 0:
+            if col_of_row[root] >= 0 or layer[root] != 0:
                 continue
             depth = 0
             stack[0] = root
@@ -78,7 +103,7 @@ def _saturates_rows(allowed):
                 while next_col[i] < m:
                     j = next_col[i]
                     next_col[i] += 1
-                    if not allowed[i, j]:
+                    if not _close(rows, columns, allowed, i, j, limit2, strict):
                         continue
                     i2 = row_of_col[j]
                     if i2 < 0:
@@ -86,11 +111,11 @@ def _saturates_rows(allowed):
                         for k in range(depth + 1):
                             col_of_row[stack[k]] = via[k]
                             row_of_col[via[k]] = stack[k]
-                        matched += 1
+                        free -= 1
                         depth = -1
                         advanced = True
                         break
-                    if layer[i2] == layer[i] + 1:
+                    if layer[i2] == layer[i] + 1 and layer[i2] <= found_layer:
                         via[depth] = j
                         depth += 1
                         stack[depth] = i2
@@ -100,6 +125,16 @@ def _saturates_rows(allowed):
                     layer[i] = unreached  # dead end: prune
                     depth -= 1
     return True
+
+
+_NO_POINTS = np.empty((0, 3))
+
+
+def _saturates_rows(allowed):
+    """True if a matching covers every row of the boolean ``(n, m)`` matrix (Hopcroft–Karp)."""
+    n, m = allowed.shape
+    return hopcroft_karp(_NO_POINTS, _NO_POINTS, np.ascontiguousarray(allowed), 0.0, False,
+                         np.full(n, -1, dtype=np.int64), np.full(m, -1, dtype=np.int64))
 
 
 def bottleneck_threshold(cost: np.ndarray) -> float:

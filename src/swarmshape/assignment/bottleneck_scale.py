@@ -21,9 +21,9 @@
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
 from scipy.spatial import cKDTree
 
+from .bottleneck import hopcroft_karp
 from .costs import Objective
 from .rectangular import solve_rectangular
 from .scale import solve_geometric
@@ -33,97 +33,7 @@ __all__ = ["solve_bottleneck_points", "saturates_within"]
 BISECTION_RTOL = 1e-7  # bisect until the bracket is this share of the bound, then test strictly
 
 
-@njit(cache=True, inline="always")
-def _close(rows, columns, i, j, limit2, strict):
-    dx = rows[i, 0] - columns[j, 0]
-    dy = rows[i, 1] - columns[j, 1]
-    dz = rows[i, 2] - columns[j, 2]
-    d2 = dx * dx + dy * dy + dz * dz
-    return d2 < limit2 if strict else d2 <= limit2
-
-
-@njit(cache=True)
-def _hopcroft_karp_within(rows, columns, limit2, strict, col_of_row, row_of_col):
-    """Extend the matching (in place) to a maximum one over the pairs within the limit; returns
-    True if every row is matched. Edges are never stored: each visited row scans the columns."""
-    n, m = rows.shape[0], columns.shape[0]
-    unreached = n + 1
-    layer = np.empty(n, dtype=np.int64)
-    queue = np.empty(n, dtype=np.int64)
-    seen = np.zeros(m, dtype=np.bool_)
-    next_col = np.empty(n, dtype=np.int64)
-    stack = np.empty(n + 1, dtype=np.int64)
-    via = np.empty(n + 1, dtype=np.int64)
-    free = 0
-    for i in range(n):
-        if col_of_row[i] < 0:
-            free += 1
-    while free > 0:
-        head = 0
-        tail = 0
-        for i in range(n):
-            if col_of_row[i] < 0:
-                layer[i] = 0
-                queue[tail] = i
-                tail += 1
-            else:
-                layer[i] = unreached
-        for j in range(m):
-            seen[j] = False
-        found_layer = unreached
-        while head < tail:
-            i = queue[head]
-            head += 1
-            if layer[i] >= found_layer:
-                break
-            for j in range(m):
-                if seen[j] or not _close(rows, columns, i, j, limit2, strict):
-                    continue
-                seen[j] = True
-                i2 = row_of_col[j]
-                if i2 < 0:
-                    found_layer = layer[i]
-                elif layer[i2] == unreached:
-                    layer[i2] = layer[i] + 1
-                    queue[tail] = i2
-                    tail += 1
-        if found_layer == unreached:
-            return False
-        for i in range(n):
-            next_col[i] = 0
-        for root in range(n):
-            if col_of_row[root] >= 0 or layer[root] != 0:
-                continue
-            depth = 0
-            stack[0] = root
-            while depth >= 0:
-                i = stack[depth]
-                advanced = False
-                while next_col[i] < m:
-                    j = next_col[i]
-                    next_col[i] += 1
-                    if not _close(rows, columns, i, j, limit2, strict):
-                        continue
-                    i2 = row_of_col[j]
-                    if i2 < 0:
-                        via[depth] = j
-                        for k in range(depth + 1):
-                            col_of_row[stack[k]] = via[k]
-                            row_of_col[via[k]] = stack[k]
-                        free -= 1
-                        depth = -1
-                        advanced = True
-                        break
-                    if layer[i2] == layer[i] + 1 and layer[i2] <= found_layer:
-                        via[depth] = j
-                        depth += 1
-                        stack[depth] = i2
-                        advanced = True
-                        break
-                if not advanced:
-                    layer[i] = unreached  # dead end: prune
-                    depth -= 1
-    return True
+_NO_MATRIX = np.zeros((0, 0), dtype=np.bool_)
 
 
 def _lengths(rows, columns, col_of_row):
@@ -147,8 +57,8 @@ def saturates_within(rows, columns, limit, col_of_row=None, strict=False):
     row_of_col = np.full(m, -1, dtype=np.int64)
     held = match >= 0
     row_of_col[match[held]] = np.nonzero(held)[0]
-    ok = _hopcroft_karp_within(np.ascontiguousarray(rows), np.ascontiguousarray(columns), float(limit) ** 2,
-                               bool(strict), match, row_of_col)
+    ok = hopcroft_karp(np.ascontiguousarray(rows), np.ascontiguousarray(columns), _NO_MATRIX, float(limit) ** 2,
+                       bool(strict), match, row_of_col)
     return bool(ok), match
 
 
