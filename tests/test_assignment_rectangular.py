@@ -169,3 +169,35 @@ def test_assign_bottleneck_at_scale_is_sparse_exact_and_verified(lost):
     labels = result.slot_duals.copy()
     labels[result.slot_of[assigned[5]]] += 1.0
     assert not verify_points(positions, slots, replace(result, slot_duals=labels))
+
+
+# --- slot priorities on the sparse path ------------------------------------------------------------
+
+@pytest.mark.parametrize("objective", ["sum", "sum_squared"])
+@pytest.mark.parametrize("levels", [None, 3])  # distinct priorities (a square sub-problem) / tied levels
+def test_priorities_at_scale_fill_the_important_slots_at_least_cost(objective, levels, monkeypatch):
+    import swarmshape.assignment.api as api
+    rng = np.random.default_rng(12)
+    m, n = SPARSE_MIN_DRONES + 150, SPARSE_MIN_DRONES + 60
+    slots = sphere_formation(m, radius_m=50).offsets
+    positions = rng.normal(0, 30, (n, 3)) + [0, 0, 80.0]
+    priority = -np.arange(m, dtype=float) if levels is None else rng.integers(0, levels, m).astype(float)
+    result = assign(positions, slots, objective=objective, slot_priority=priority)
+    assert result.method == "sparse" and np.unique(result.slot_of).size == n
+    cutoff = np.sort(priority)[::-1][n - 1]
+    assert set(np.nonzero(priority > cutoff)[0]) <= set(result.slot_of.tolist())  # every required slot filled
+    assert (priority[result.slot_of] >= cutoff).all()  # no slot below the cut
+    # the least cost among such matchings: scipy on the required slots plus the tied ones, where
+    # tied slots may be left empty by zero-cost dummy rows
+    columns = np.nonzero(priority >= cutoff)[0]
+    cost = cost_matrix(positions, slots[columns], objective)
+    dummies = np.where(priority[columns] == cutoff, 0.0, 1e12)[None, :].repeat(columns.size - n, axis=0)
+    extended = np.vstack([cost, dummies])
+    best = extended[scipy_lsa(extended)].sum()
+    assert result.cost == pytest.approx(best, rel=1e-12)
+    # warm start after a small move: the same optimum as a cold solve
+    moved = positions + rng.normal(0, 0.2, positions.shape)
+    warm = assign(moved, slots, objective=objective, slot_priority=priority, warm_start=result)
+    monkeypatch.setattr(api, "SPARSE_MIN_DRONES", 10**9)
+    dense = assign(moved, slots, objective=objective, slot_priority=priority)
+    assert dense.method == "dense" and warm.cost == pytest.approx(dense.cost, rel=1e-12)

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -141,10 +141,7 @@ def _priority_solve(cost, priority):
     square problem whose optimum is the lexicographic one.
     """
     n, m = cost.shape
-    cutoff = np.sort(priority)[::-1][n - 1]
-    required = priority > cutoff
-    optional = priority == cutoff
-    columns = np.nonzero(required | optional)[0]
+    columns, optional = _priority_columns(priority, n)
     n_dummy = columns.size - n
     dummy_rows = np.where(optional[columns], 0.0, np.inf)[None, :].repeat(n_dummy, axis=0)
     extended = np.ascontiguousarray(np.vstack([cost[:, columns], dummy_rows]))
@@ -205,15 +202,20 @@ def assign(positions, slots, *, objective: Objective | str = Objective.SUM,
     warm = _usable_warm_start(warm_start, n, m, objective, transform, priority)
     sparse_size = max(n, m) >= SPARSE_MIN_DRONES and (warm is None or objective is Objective.SUM_SQUARED
                                               or n >= SPARSE_WARM_DISTANCE_MIN)
-    if sparse_size and forbidden is None and priority is None and transform is Transform.EXACT:
-        if objective is Objective.BOTTLENECK:
+    by_priority = priority is not None and n < m
+    if sparse_size and forbidden is None and transform is Transform.EXACT:
+        if by_priority:
+            if objective is not Objective.BOTTLENECK:  # bottleneck with priorities stays dense
+                return _sparse_priority_assign(positions, slots, objective, priority, warm_start)
+        elif objective is Objective.BOTTLENECK:
             return _sparse_bottleneck_assign(positions, slots)
-        if n == m:
+        elif n == m:
             return _sparse_assign(positions, slots, objective, warm)
-        return _sparse_rectangular_assign(positions, slots, objective, warm)
+        else:
+            return _sparse_rectangular_assign(positions, slots, objective, warm)
     cost, base, distances, shifts = _solver_cost(positions, slots, objective, transform, forbidden)
     try:
-        if priority is not None and n < m:
+        if by_priority:
             slot_of, drone_duals, slot_duals = _priority_solve(cost, priority), None, None
             n_reaugmented = n
         else:
@@ -256,6 +258,43 @@ def _sparse_rectangular_assign(positions, slots, objective, warm):
     col_of_row, row_duals, column_duals, _, stats = solve_rectangular(rows, columns, objective, previous)
     return _oriented_result(positions, slots, objective, transposed, col_of_row, row_duals, column_duals,
                             int(stats["augmented"]))
+
+
+def _priority_columns(priority, n):
+    """Slots that must be filled (above the n-th highest priority) and those that may (tied with it)."""
+    cutoff = np.sort(priority)[::-1][n - 1]
+    required, optional = priority > cutoff, priority == cutoff
+    return np.nonzero(required | optional)[0], optional
+
+
+def _sparse_priority_assign(positions, slots, objective, priority, warm_start):
+    """N < M with priorities on the sparse path: the required and the tied slots only, the tied
+    ones optional (dummy rows may take only them, :mod:`.rectangular`). Warm-started from a
+    previous sparse result of the same problem (same priorities)."""
+    n = positions.shape[0]
+    columns, optional = _priority_columns(priority, n)
+    place = np.full(slots.shape[0], -1, dtype=np.int64)
+    place[columns] = np.arange(columns.size)
+    held = None
+    if (isinstance(warm_start, Assignment) and warm_start.method == "sparse" and warm_start.objective is objective
+            and warm_start.drone_duals is None and warm_start.solver_slot_duals is not None
+            and warm_start.slot_of.size == n and warm_start.solver_slot_duals.size == slots.shape[0]):
+        held = place[warm_start.slot_of]
+        held = held if bool(np.all(held >= 0)) else None
+    if columns.size == n:  # no ties at the cut: a square problem on the n most important slots
+        warm = None if held is None else replace(warm_start, slot_of=held,
+                                                  solver_slot_duals=warm_start.solver_slot_duals[columns])
+        inner = _sparse_assign(positions, slots[columns], objective, warm)
+        col_of_row, labels, augmented = inner.slot_of, inner.solver_slot_duals, inner.n_reaugmented
+    else:
+        previous = None if held is None else (extended_state(held, columns.size), warm_start.solver_slot_duals[columns])
+        col_of_row, _, labels, _, stats = solve_rectangular(positions, slots[columns], objective, previous,
+                                                            optional=optional[columns])
+        augmented = int(stats["augmented"])
+    full_labels = np.zeros(slots.shape[0])
+    full_labels[columns] = labels
+    result = _oriented_result(positions, slots, objective, False, columns[col_of_row], None, None, augmented)
+    return replace(result, solver_slot_duals=full_labels)
 
 
 def _sparse_bottleneck_assign(positions, slots):

@@ -46,16 +46,33 @@ def _scaled_rank_pairs(rows, columns):
     take = (np.arange(n) * m) // n
     row_order = np.argsort(rows, axis=0, kind="stable")
     col_order = np.argsort(columns, axis=0, kind="stable")
-    return row_order.T.reshape(-1), col_order[take].T.reshape(-1), col_order[take, 0], row_order[:, 0]
+    return row_order.T.reshape(-1), col_order[take].T.reshape(-1)
 
 
-def _dummy_pairs(rows, columns, missed):
-    """Dummy rows (numbered from ``n``) to a band of the columns farthest from every row, and one
-    dummy to each column in ``missed`` (completes the first rank map to a perfect matching)."""
+def _first_map(rows, columns, optional):
+    """A first row-saturating map along x whose empty columns are all optional: rows by rank onto
+    the required columns and optional ones spread evenly along x. Returns (rows, cols, missed)."""
+    n = rows.shape[0]
+    row_order = np.argsort(rows[:, 0], kind="stable")
+    by_x = np.argsort(columns[:, 0], kind="stable")
+    wanted = ~optional[by_x]
+    spare = np.nonzero(optional[by_x])[0]
+    need = n - int(wanted.sum())
+    wanted[spare[(np.arange(need) * spare.size) // max(need, 1)]] = True
+    base = by_x[wanted]
+    missed = np.ones(columns.shape[0], dtype=bool)
+    missed[base] = False
+    return row_order, base, np.nonzero(missed)[0]
+
+
+def _dummy_pairs(rows, columns, missed, optional):
+    """Dummy rows (numbered from ``n``) to a band of the optional columns farthest from every row,
+    and one dummy to each column in ``missed`` (completes the first map to a perfect matching)."""
     n, m = rows.shape[0], columns.shape[0]
     d = m - n
     far, _ = cKDTree(rows).query(columns, workers=-1)
-    likely_empty = np.argsort(-far, kind="stable")[: min(m, d + DUMMY_BAND)]
+    far[~optional] = -np.inf
+    likely_empty = np.argsort(-far, kind="stable")[: min(int(optional.sum()), d + DUMMY_BAND)]
     band = min(DUMMY_BAND, likely_empty.size)
     dummy = np.arange(d)
     picks = likely_empty[(dummy[:, None] + np.arange(band)[None, :]) % likely_empty.size]
@@ -63,9 +80,11 @@ def _dummy_pairs(rows, columns, missed):
     return dummy_rows, np.concatenate([picks.reshape(-1), missed])
 
 
-def _dummy_violators(n, u, v, tol, keep):
-    """Dummy rows whose label exceeds ``-max v`` and, spread over them, the columns of largest label."""
+def _dummy_violators(n, u, v, tol, keep, optional):
+    """Dummy rows whose label exceeds ``-max v`` over the optional columns and, spread over them,
+    the optional columns of largest label."""
     dummy_u = u[n:]
+    v = np.where(optional, v, -np.inf)
     bad = np.nonzero(-dummy_u - v.max() < -tol)[0]
     if bad.size == 0:
         return bad, bad
@@ -110,15 +129,14 @@ def _coarse_start(local_r, local_c, objective, k):
     return labels, np.repeat(np.arange(n), around.shape[1]), around.reshape(-1)
 
 
-def _cold_pairs(local_r, local_c, objective, k, lifted, col_term):
+def _cold_pairs(local_r, local_c, objective, k, lifted, col_term, optional):
     n, m = local_r.shape[0], local_c.shape[0]
     near_r, near_c, kth = _knn_pairs(local_r, local_c, k)
     norm_r, norm_c, _ = _knn_pairs(_normalised(local_r), _normalised(local_c), k)
-    rank_r, rank_c, first_cols, _ = _scaled_rank_pairs(local_r, local_c)
-    missed = np.ones(m, dtype=bool)
-    missed[first_cols] = False
-    dummy_r, dummy_c = _dummy_pairs(local_r, local_c, np.nonzero(missed)[0])
-    parts_r, parts_c = [near_r, norm_r, rank_r, dummy_r], [near_c, norm_c, rank_c, dummy_c]
+    rank_r, rank_c = _scaled_rank_pairs(local_r, local_c)
+    first_r, first_c, missed = _first_map(local_r, local_c, optional)
+    dummy_r, dummy_c = _dummy_pairs(local_r, local_c, missed, optional)
+    parts_r, parts_c = [near_r, norm_r, rank_r, first_r, dummy_r], [near_c, norm_c, rank_c, first_c, dummy_c]
     state = None
     if n >= MULTISCALE_MIN:
         labels, coarse_r, coarse_c = _coarse_start(local_r, local_c, objective, 2 * k)
@@ -156,7 +174,7 @@ def _warm_pairs(local_r, local_c, squared, warm, lifted, row_term, col_term):
 
 
 def solve_rectangular(rows, columns, objective, warm=None, k=CANDIDATES_PER_POINT, rtol=1e-12, limit=None,
-                      seed=None):
+                      seed=None, optional=None):
     """Exact minimum of ``sum_i C[i, σ(i)]`` over injective ``σ`` (every row matched), certified.
 
     Parameters
@@ -165,6 +183,8 @@ def solve_rectangular(rows, columns, objective, warm=None, k=CANDIDATES_PER_POIN
     objective : Objective.SUM (``C = |a - b|``) or Objective.SUM_SQUARED (``|a - b|²``)
     warm : (extended col_of_row (m,), column labels (m,)), optional — a previous result's state
     limit, seed : as in :func:`.scale.solve_geometric` (``seed`` (n,): the real rows' columns)
+    optional : (m,) bool, optional — the columns that may stay empty (default all); the others
+        must all be filled (slot priorities), so at most ``n`` of them
 
     Returns
     -------
@@ -173,6 +193,7 @@ def solve_rectangular(rows, columns, objective, warm=None, k=CANDIDATES_PER_POIN
     starts; stats : dict (rounds, edges, augmented, added)
     """
     n, m = rows.shape[0], columns.shape[0]
+    optional = np.ones(m, dtype=bool) if optional is None else np.asarray(optional, dtype=bool)
     squared = objective is Objective.SUM_SQUARED
     origin = columns.mean(axis=0)
     local_r, local_c = rows - origin, columns - origin
@@ -181,7 +202,7 @@ def solve_rectangular(rows, columns, objective, warm=None, k=CANDIDATES_PER_POIN
     p_c, s_c, row_term, col_term = centred_terms(local_r, local_c)
     lifted = LiftedQueries(p_c, s_c) if squared else None
     if warm is None:
-        pairs, state, kth = _cold_pairs(local_r, local_c, objective, k, lifted, col_term)
+        pairs, state, kth = _cold_pairs(local_r, local_c, objective, k, lifted, col_term, optional)
     else:
         pairs, state, kth = _warm_pairs(local_r, local_c, squared, warm, lifted, row_term, col_term)
     if seed is not None:
@@ -212,7 +233,7 @@ def solve_rectangular(rows, columns, objective, warm=None, k=CANDIDATES_PER_POIN
         else:
             bad_r, bad_c = distance_violators(local_r, local_c, u[:n], v, kth, tol, keep,
                                               np.inf if limit is None else limit)
-        dummy_bad_r, dummy_bad_c = _dummy_violators(n, u, v, tol, keep)
+        dummy_bad_r, dummy_bad_c = _dummy_violators(n, u, v, tol, keep, optional)
         keys = np.concatenate([bad_r, dummy_bad_r]) * m + np.concatenate([bad_c, dummy_bad_c])
         pairs = join_pairs(pairs, keys, stats)
         if pairs is None:
