@@ -124,12 +124,16 @@ CHILD = textwrap.dedent("""
             from scipy.sparse.csgraph import min_weight_full_bipartite_matching
             graph = sp.csr_matrix((costs + 1e-300, (rows, cols)), shape=(n, n))
             r, c = min_weight_full_bipartite_matching(graph)
-        else:  # OR-tools takes integer costs only: micrometres (or um * m), rounded
+        else:  # OR-tools takes integer costs only: units of 1e-6 (m or m²) or, where that could
+            # overflow its cost scaling (cost * (n + 1)² must fit in 63 bits), the finest power of ten that fits
             from ortools.graph.python.linear_sum_assignment import SimpleLinearSumAssignment
+            unit = min(1e6, 10.0 ** np.floor(np.log10(2.0**62 / (costs.max() * (n + 1) ** 2))))
+            out["integer_unit"] = 1.0 / unit
             solver_ = SimpleLinearSumAssignment()
-            solver_.add_arcs_with_cost(rows, cols, np.rint(costs * 1e6).astype(np.int64))
-            if solver_.solve() != solver_.OPTIMAL:
-                raise SystemExit("OR-tools: not optimal")
+            solver_.add_arcs_with_cost(rows, cols, np.rint(costs * unit).astype(np.int64))
+            status = solver_.solve()
+            if status != solver_.OPTIMAL:
+                raise SystemExit(f"OR-tools: status {status} (not OPTIMAL)")
             r, c = np.arange(n), np.array([solver_.right_mate(i) for i in range(n)])
         out["seconds"] = time.perf_counter() - start
         gap = positions[r] - slots[c]
@@ -195,6 +199,8 @@ def main(argv=None):
                 note.append(f"verify_points {out['verify_seconds']:.2f} s")
             if "max_seconds" in out:
                 note.append(f"median of 10 warm solves, max {out['max_seconds'] * 1e3:.0f} ms")
+            if "integer_unit" in out:
+                note.append(f"integer costs in units of {out['integer_unit']:g}")
             if name != "sparse (ours)" and "total" in ours:
                 excess = out["total"] - ours["total"]
                 note.append("same total" if abs(excess) <= 1e-9 * max(1.0, abs(ours["total"])) else f"total {excess:+.6g}")

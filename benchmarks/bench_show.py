@@ -100,8 +100,8 @@ def main(argv=None):
     for phase in summary["phases"]:
         print(f"  phase {phase['formation']:<7} @ {phase['start_s']:5.1f} s   assembled after {phase['assembled_s']} s")
     solve = summary["assignment_solve_ms"]
-    print(f"  formation keeping        {summary['assignment_solves']} solves, mean {solve['mean']:.1f} ms, "
-          f"max {solve['max']:.0f} ms")
+    print(f"  formation keeping        {summary['assignment_solves']} solves, median {solve['median']:.1f} ms, "
+          f"mean {solve['mean']:.1f} ms, max {solve['max']:.0f} ms")
     print("  wall time per stage (s):")
     for label, seconds in sorted(SPENT.items(), key=lambda item: -item[1]):
         print(f"    {label:<42} {seconds:7.2f}")

@@ -212,6 +212,7 @@ def summarize(result) -> dict:
         "reassignments": int(result.slot_changes.shape[0]),
         "assignment_solves": int(solve_ms.size),
         "assignment_solve_ms": {"mean": float(solve_ms.mean()) if solve_ms.size else 0.0,
+                                "median": float(np.median(solve_ms)) if solve_ms.size else 0.0,
                                 "max": float(solve_ms.max()) if solve_ms.size else 0.0},
         "total_path_length_m": float(result.path_length_m[1:].sum()),
         "max_path_length_m": float(result.path_length_m[1:].max()),

@@ -12,9 +12,11 @@ verify
 verify_points
     The same certificate over all pairs from the coordinates, without the N×M matrix.
 
-From ``SPARSE_MIN_DRONES`` drones on, square ``sum`` / ``sum_squared`` problems are solved on a
-sparse candidate graph and certified over all pairs (:mod:`.scale`), so 16,000 drones need no
-16,000 × 16,000 matrix.
+From ``SPARSE_MIN_DRONES`` drones or slots on, problems are solved on a sparse candidate graph
+and certified over all pairs, so 16,000 drones need no 16,000 × 16,000 matrix: square ``sum`` /
+``sum_squared`` (:mod:`.scale`), rectangular ones and slot priorities (:mod:`.rectangular`),
+``bottleneck`` (:mod:`.bottleneck_scale`); warm formation keeping uses :mod:`.keeping`. Forbidden
+pairs and the paper's transform use the dense matrix.
 cost_matrix
     The cost matrix an objective minimises.
 """

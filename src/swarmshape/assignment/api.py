@@ -174,11 +174,16 @@ def assign(positions, slots, *, objective: Objective | str = Objective.SUM,
     warm_start : Assignment, optional
         A previous result for the same N and M (typically the last control step): its duals and
         matching are reused and only pairs that are no longer tight are re-augmented. The result
-        is exact. Ignored for ``bottleneck``, ``paper`` and ``slot_priority`` solves.
+        is exact. Ignored for ``bottleneck`` and ``paper`` solves, and for ``slot_priority`` solves
+        below ``SPARSE_MIN_DRONES`` (above it, a sparse result with the same priorities is used).
 
     Returns
     -------
     Assignment
+        ``method`` says which path solved it: ``"dense"`` (the N×M matrix, below
+        ``SPARSE_MIN_DRONES`` drones and slots, or with ``forbidden`` or ``transform="paper"``)
+        or ``"sparse"`` (candidate graph and all-pairs certificate, every objective, square or
+        rectangular, with or without priorities — except ``bottleneck`` with priorities).
 
     Raises
     ------
