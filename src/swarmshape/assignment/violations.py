@@ -21,6 +21,8 @@ __all__ = ["LiftedQueries", "all_pairs_violations", "distance_violators", "lifte
 
 VIOLATORS_PER_ROW = 8
 BRUTE_FORCE_ROWS = 64
+#: Up to this many pairs the 4-D query is a compiled scan of all of them (2x faster at 16,000², measured)
+BRUTE_FORCE_PAIRS = 400_000_000
 
 
 @njit(cache=True, inline="always")
@@ -39,10 +41,12 @@ def _keep_most_violated(best_values, best_slots, reduced, slot):
 
 @njit(cache=True, parallel=True)
 def _violations_kernel(positions, slots, u, v, squared, tol, rows, keep, longest):
-    """For each row in ``rows``: its smallest reduced cost and up to ``keep`` violating slots."""
+    """For each row in ``rows``: its smallest reduced cost and up to ``keep`` violating slots
+    (below ``-tol``; every slot when ``tol`` is -inf), most violated first, with their values."""
     count = rows.size
     worst = np.empty(count)
     found = np.full((count, keep), -1, dtype=np.int64)
+    found_values = np.full((count, keep), np.inf)
     for k in prange(count):
         i = rows[k]
         best_values = np.full(keep, np.inf)
@@ -66,7 +70,8 @@ def _violations_kernel(positions, slots, u, v, squared, tol, rows, keep, longest
         worst[k] = smallest
         for q in range(keep):
             found[k, q] = best_slots[q]
-    return worst, found
+            found_values[k, q] = best_values[q]
+    return worst, found, found_values
 
 
 @njit(cache=True, parallel=True)
@@ -123,7 +128,7 @@ def all_pairs_violations(positions, slots, u, v, squared: bool, tol: float, rows
     rows = np.arange(positions.shape[0]) if rows is None else np.asarray(rows, dtype=np.int64)
     return _violations_kernel(np.ascontiguousarray(positions, dtype=float), np.ascontiguousarray(slots, dtype=float),
                               np.asarray(u, float), np.asarray(v, float), bool(squared), float(tol), rows, keep,
-                              float(longest))
+                              float(longest))[:2]
 
 
 class LiftedQueries:
@@ -161,19 +166,25 @@ class LiftedQueries:
 def lifted_best(p_c, s_c, v, keep, rows=None):
     """For each drone (of ``rows``, default all) its ``keep`` slots of smallest ``K_ij - v_j``
     (centred squared kernel), by one 4-D nearest-neighbour query; returns (indices (R, keep),
-    those values ``K_ij - v_j``)."""
+    those values ``K_ij - v_j``): by a scan of all pairs up to ``BRUTE_FORCE_PAIRS`` of them."""
+    keep = min(keep, s_c.shape[0])
     if rows is not None and rows.size <= BRUTE_FORCE_ROWS:  # a tree costs more than a scan here
-        keep = min(keep, s_c.shape[0])
         values = -2.0 * (p_c[rows] @ s_c.T) - v[None, :]
         index = np.argpartition(values, keep - 1, axis=1)[:, :keep]
         index = np.take_along_axis(index, np.argsort(np.take_along_axis(values, index, axis=1), axis=1), axis=1)
         return index, np.take_along_axis(values, index, axis=1)
+    count = p_c.shape[0] if rows is None else rows.size
+    if count * s_c.shape[0] <= BRUTE_FORCE_PAIRS:  # a compiled scan of all pairs beats the 4-D tree here
+        index = np.arange(p_c.shape[0]) if rows is None else np.asarray(rows, dtype=np.int64)
+        _, best, values = _violations_kernel(np.ascontiguousarray(p_c), np.ascontiguousarray(s_c),
+                                             np.einsum("ij,ij->i", p_c, p_c), v + np.einsum("ij,ij->i", s_c, s_c),
+                                             True, -np.inf, index, keep, np.inf)
+        return best, values
     weight = np.einsum("ij,ij->i", s_c, s_c) + v
     top = weight.max()
     lifted = np.column_stack([s_c, np.sqrt(np.maximum(top - weight, 0.0))])
     p_c = p_c if rows is None else p_c[rows]
     query = np.column_stack([p_c, np.zeros(p_c.shape[0])])
-    keep = min(keep, s_c.shape[0])
     distance, index = cKDTree(lifted).query(query, k=keep, workers=-1)
     distance, index = distance.reshape(-1, keep), index.reshape(-1, keep)
     return index, distance**2 - top - np.einsum("ij,ij->i", p_c, p_c)[:, None]
