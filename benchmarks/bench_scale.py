@@ -13,7 +13,7 @@ Instances (N drones, N slots):
 * ``show``: a take-off grid on the ground (2.5 m spacing) to a sphere shell (radius grows with
   sqrt(N), centre 200 m up), objective ``sum_squared`` (CAPT), cold.
 * ``keeping``: 16,000 drones within ~0.5 m of a sphere's slots; the slots then move 0.5 m (one
-  control step) and the drones a few cm, ten times; median of the ten warm, certified solves.
+  control step) and the drones a few cm, 30 times; median of the 30 warm, certified solves.
 * ``show-lost``: the same with 50 drones missing (N - 50 drones, N slots: a rectangular problem).
 * ``bottleneck``: the ``show`` instance, objective ``bottleneck`` (least longest move, then least
   total), cold.
@@ -72,7 +72,7 @@ CHILD = textwrap.dedent("""
     if solver == "sparse" and kind.startswith("keeping"):
         previous = assign(positions, slots, objective=objective)
         times = []
-        for step in range(10):
+        for step in range(30):
             slots = slots + [0.5, 0.0, 0.0]
             positions = positions + [0.5, 0.0, 0.0] + rng.normal(0.0, 0.02, positions.shape)
             t = time.perf_counter()
@@ -198,7 +198,7 @@ def main(argv=None):
             if "verify_seconds" in out:
                 note.append(f"verify_points {out['verify_seconds']:.2f} s")
             if "max_seconds" in out:
-                note.append(f"median of 10 warm solves, max {out['max_seconds'] * 1e3:.0f} ms")
+                note.append(f"median of 30 warm solves, max {out['max_seconds'] * 1e3:.0f} ms")
             if "integer_unit" in out:
                 note.append(f"integer costs in units of {out['integer_unit']:g}")
             if name != "sparse (ours)" and "total" in ours:

@@ -15,7 +15,8 @@ objectives ``sum`` (distance) and ``sum_squared``:
    ``C_ij - u_i - v_j >= -tol`` for *every* pair. For ``sum_squared`` the most violated pairs of
    each drone are a nearest-neighbour query in 4-D: with ``W_j = |s̃_j|² + v_j`` (centred
    coordinates) slot ``j`` is lifted to ``(s̃_j, sqrt(max W - W_j))``, and
-   ``min_j (C_ij - v_j) = min_j |p̂_i - ŝ_j|² - max W - |p̃_i|²``. For ``sum`` a row is cleared
+   ``min_j (C_ij - v_j) = min_j |p̂_i - ŝ_j|² - max W - |p̃_i|²`` (up to 4·10⁸ pairs a compiled
+   scan of all pairs is faster than that query and is used instead). For ``sum`` a row is cleared
    by the bound ``ρ_i - u_i - max v >= -tol`` (``ρ_i``: distance to its ``k``-th nearest slot,
    a lower bound for every slot outside its candidates); the remaining rows are checked exactly
    against every slot in a compiled loop (O(M) memory).

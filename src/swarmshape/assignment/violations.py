@@ -2,7 +2,8 @@
 
 * squared costs: :class:`LiftedQueries` — one 4-D nearest-neighbour query per drone on slots
   lifted by ``sqrt(max W - W_j)``, ``W_j = |s̃_j|² + v_j``, gives each drone's smallest
-  ``K_ij - v_j`` exactly; the last query's per-row minimum is kept as a lower bound, since the
+  ``K_ij - v_j`` exactly (up to ``BRUTE_FORCE_PAIRS`` pairs a compiled scan of all of them gives
+  the same, faster); the last query's per-row minimum is kept as a lower bound, since the
   solves in between only lower labels;
 * distance costs: :func:`distance_violators` — a row is cleared by the bound ``ρ_i - u_i - max v``
   (``ρ_i`` its k-th nearest slot's distance, below every slot outside its candidates); the others
