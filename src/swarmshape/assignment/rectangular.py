@@ -200,7 +200,7 @@ def solve_rectangular(rows, columns, objective, warm=None, k=CANDIDATES_PER_POIN
     # |a_i - b_j|² = K_ij + row_term_i + col_term_j with K_ij = -2 ã_i·b̃_j (each set centred on its
     # own mean): the 4-D queries run on the centred sets, where they are fast
     p_c, s_c, row_term, col_term = centred_terms(local_r, local_c)
-    lifted = LiftedQueries(p_c, s_c) if squared else None
+    lifted = LiftedQueries(p_c, s_c, scan=warm is None) if squared else None
     if warm is None:
         pairs, state, kth = _cold_pairs(local_r, local_c, objective, k, lifted, col_term, optional)
     else:

@@ -16,7 +16,7 @@ objectives ``sum`` (distance) and ``sum_squared``:
    each drone are a nearest-neighbour query in 4-D: with ``W_j = |s̃_j|² + v_j`` (centred
    coordinates) slot ``j`` is lifted to ``(s̃_j, sqrt(max W - W_j))``, and
    ``min_j (C_ij - v_j) = min_j |p̂_i - ŝ_j|² - max W - |p̃_i|²`` (up to 4·10⁸ pairs a compiled
-   scan of all pairs is faster than that query and is used instead). For ``sum`` a row is cleared
+   scan of all pairs is faster than that query for cold solves and is used there). For ``sum`` a row is cleared
    by the bound ``ρ_i - u_i - max v >= -tol`` (``ρ_i``: distance to its ``k``-th nearest slot,
    a lower bound for every slot outside its candidates); the remaining rows are checked exactly
    against every slot in a compiled loop (O(M) memory).
@@ -183,7 +183,7 @@ def _cold_pairs(positions, slots, objective, p_c, s_c, col_term, k):
         squared = objective is Objective.SUM_SQUARED
         state = (np.full(n, -1, dtype=np.int64), labels - col_term if squared else labels)
         if squared:  # the edges each drone prefers at the coarse prices
-            best, _ = lifted_best(p_c, s_c, state[1], k)
+            best, _ = lifted_best(p_c, s_c, state[1], k, scan=True)
             parts_r.append(np.repeat(np.arange(n), best.shape[1]))
             parts_c.append(best.reshape(-1))
     return _unique_sorted(np.concatenate(parts_r) * n + np.concatenate(parts_c)), state, kth
@@ -254,7 +254,7 @@ def solve_geometric(positions, slots, objective, warm=None, k=CANDIDATES_PER_POI
     n = positions.shape[0]
     squared = objective is Objective.SUM_SQUARED
     p_c, s_c, row_term, col_term = centred_terms(positions, slots)
-    lifted = LiftedQueries(p_c, s_c)
+    lifted = LiftedQueries(p_c, s_c, scan=warm is None)
     if warm is None:
         pairs, state, kth = _cold_pairs(positions, slots, objective, p_c, s_c, col_term, k)
     else:

@@ -2,8 +2,8 @@
 
 * squared costs: :class:`LiftedQueries` — one 4-D nearest-neighbour query per drone on slots
   lifted by ``sqrt(max W - W_j)``, ``W_j = |s̃_j|² + v_j``, gives each drone's smallest
-  ``K_ij - v_j`` exactly (up to ``BRUTE_FORCE_PAIRS`` pairs a compiled scan of all of them gives
-  the same, faster); the last query's per-row minimum is kept as a lower bound, since the
+  ``K_ij - v_j`` exactly (for cold solves, up to ``BRUTE_FORCE_PAIRS`` pairs, a compiled scan of
+  all of them gives the same, faster); the last query's per-row minimum is kept as a lower bound, since the
   solves in between only lower labels;
 * distance costs: :func:`distance_violators` — a row is cleared by the bound ``ρ_i - u_i - max v``
   (``ρ_i`` its k-th nearest slot's distance, below every slot outside its candidates); the others
@@ -22,7 +22,7 @@ __all__ = ["LiftedQueries", "all_pairs_violations", "distance_violators", "lifte
 
 VIOLATORS_PER_ROW = 8
 BRUTE_FORCE_ROWS = 64
-#: Up to this many pairs the 4-D query is a compiled scan of all of them (2x faster at 16,000², measured)
+#: Up to this many pairs a cold solve's 4-D query is a compiled scan of all of them (2x faster at 16,000², measured)
 BRUTE_FORCE_PAIRS = 400_000_000
 
 
@@ -138,15 +138,15 @@ class LiftedQueries:
     per-row minimum stays a lower bound. A row whose bound already clears its label needs no new
     query; only the others are queried again (exactly, at the new labels)."""
 
-    def __init__(self, p_c, s_c):
-        self.p_c, self.s_c, self.last = p_c, s_c, None
+    def __init__(self, p_c, s_c, scan=False):
+        self.p_c, self.s_c, self.last, self.scan = p_c, s_c, None, scan
 
     def remember(self, v, row_minimum):
         """Record an exact per-row minimum of ``K_ij - v_j`` found elsewhere (see :mod:`.keeping`)."""
         self.last = (v.copy(), np.asarray(row_minimum, float).copy())
 
     def best(self, v, keep, rows=None):
-        index, reduced = lifted_best(self.p_c, self.s_c, v, keep, rows)
+        index, reduced = lifted_best(self.p_c, self.s_c, v, keep, rows, self.scan)
         if rows is None:
             self.last = (v.copy(), reduced[:, 0].copy())
         return index, reduced
@@ -164,10 +164,13 @@ class LiftedQueries:
         return (hit if rows is None else rows[hit]), index[bad]
 
 
-def lifted_best(p_c, s_c, v, keep, rows=None):
+def lifted_best(p_c, s_c, v, keep, rows=None, scan=False):
     """For each drone (of ``rows``, default all) its ``keep`` slots of smallest ``K_ij - v_j``
     (centred squared kernel), by one 4-D nearest-neighbour query; returns (indices (R, keep),
-    those values ``K_ij - v_j``): by a scan of all pairs up to ``BRUTE_FORCE_PAIRS`` of them."""
+    those values ``K_ij - v_j``). With ``scan``, up to ``BRUTE_FORCE_PAIRS`` pairs, by a compiled
+    scan of all pairs instead: faster for cold solves, where drones are far from their best slots
+    and the tree's queries are slow (0.27 s vs 0.54 s at 16,000²); a warm start near its slots
+    keeps the tree, which is then fast."""
     keep = min(keep, s_c.shape[0])
     if rows is not None and rows.size <= BRUTE_FORCE_ROWS:  # a tree costs more than a scan here
         values = -2.0 * (p_c[rows] @ s_c.T) - v[None, :]
@@ -175,7 +178,7 @@ def lifted_best(p_c, s_c, v, keep, rows=None):
         index = np.take_along_axis(index, np.argsort(np.take_along_axis(values, index, axis=1), axis=1), axis=1)
         return index, np.take_along_axis(values, index, axis=1)
     count = p_c.shape[0] if rows is None else rows.size
-    if count * s_c.shape[0] <= BRUTE_FORCE_PAIRS:  # a compiled scan of all pairs beats the 4-D tree here
+    if scan and count * s_c.shape[0] <= BRUTE_FORCE_PAIRS:  # a compiled scan of all pairs beats the 4-D tree here
         index = np.arange(p_c.shape[0]) if rows is None else np.asarray(rows, dtype=np.int64)
         _, best, values = _violations_kernel(np.ascontiguousarray(p_c), np.ascontiguousarray(s_c),
                                              np.einsum("ij,ij->i", p_c, p_c), v + np.einsum("ij,ij->i", s_c, s_c),
