@@ -111,6 +111,10 @@ def test_held_nearest_is_the_exact_nearest_slot(seed, noise, shift):
     squared = ((points[:, None, :] - moved[None, :, :]) ** 2).sum(axis=2)
     assert np.allclose(value[:, 0], squared.min(axis=1), rtol=1e-12, atol=1e-9)
     assert np.allclose(squared[np.arange(250), best[:, 0]], squared.min(axis=1), rtol=1e-12, atol=1e-9)
+    other = rng.random((300, 3)) * 40  # another formation of the same size: the lists are rebuilt
+    best, value = held_nearest(points, other, held, 3)
+    squared = ((points[:, None, :] - other[None, :, :]) ** 2).sum(axis=2)
+    assert np.allclose(value[:, 0], squared.min(axis=1), rtol=1e-12, atol=1e-9)
 
 
 # --- the bottleneck objective without a matrix ---------------------------------------------------

@@ -16,10 +16,10 @@ from .scale import solve_geometric
 
 __all__ = ["Assignment", "assign", "validate_points", "SPARSE_MIN_DRONES"]
 
-#: From this many drones or slots on (all three objectives, square or rectangular; not with
-#: forbidden pairs, priorities or the paper's transform) ``assign`` solves on a sparse candidate
-#: graph with an all-pairs certificate instead of the dense matrix: measured crossover, see
-#: ``benchmarks/bench_scale.py``.
+#: From this many drones or slots on (all three objectives, square or rectangular, slot
+#: priorities except with ``bottleneck``; not with forbidden pairs or the paper's transform)
+#: ``assign`` solves on a sparse candidate graph with an all-pairs certificate instead of the
+#: dense matrix: measured crossover, see ``benchmarks/bench_scale.py``.
 SPARSE_MIN_DRONES = 1000
 #: Warm starts of the ``sum`` objective stay dense up to this size: without the 4-D query the sparse
 #: certificate needs more rounds, and the dense warm start is faster below it (measured).

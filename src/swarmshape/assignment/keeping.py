@@ -58,27 +58,32 @@ def _held_best(points, slots, held, neighbours, reach, keep):
 
 
 class _LastNeighbours:
-    """The slot neighbour lists of the last slot set seen (one entry: the formation being kept)."""
+    """The slot neighbour lists of the last slot set seen (one entry: the formation being kept).
+
+    The entry is one tuple swapped in a single assignment and read once per call, so threads
+    that keep different formations at once (a threaded Dask worker) only evict each other."""
 
     def __init__(self):
-        self.slots, self.neighbours, self.reach, self.typical_reach = None, None, None, np.inf
+        self.entry = None  # (slots, neighbours, reach, typical reach)
 
     def get(self, slots):
         """Neighbour lists and reaches valid for ``slots``: if every slot lies within ``δ`` of the
         cached ones, the cached lists hold with reach lowered by ``2 δ`` (triangle inequality)."""
-        if self.slots is not None and self.slots.shape == slots.shape:
-            moved = slots - self.slots
+        entry = self.entry
+        if entry is not None and entry[0].shape == slots.shape:
+            moved = slots - entry[0]
             shift = float(np.sqrt(np.einsum("ij,ij->i", moved, moved).max()))
-            if shift <= REUSE_SHARE * self.typical_reach:
-                return self.neighbours, self.reach - 2.0 * shift
+            if shift <= REUSE_SHARE * entry[3]:
+                return entry[1], entry[2] - 2.0 * shift
         k = min(SLOT_NEIGHBOURS + 1, slots.shape[0])
         distance, index = cKDTree(slots).query(slots, k=k, workers=-1)
         distance, index = distance.reshape(slots.shape[0], k), index.reshape(slots.shape[0], k)
         # fewer slots than K + 1: every slot is listed, nothing lies beyond
         reach = distance[:, -1] if k == SLOT_NEIGHBOURS + 1 else np.full(slots.shape[0], np.inf)
-        self.slots, self.neighbours, self.reach = slots.copy(), np.ascontiguousarray(index), reach
-        self.typical_reach = float(np.median(reach)) if np.isfinite(reach).all() else np.inf
-        return self.neighbours, self.reach
+        typical = float(np.median(reach)) if np.isfinite(reach).all() else np.inf
+        entry = (slots.copy(), np.ascontiguousarray(index), reach, typical)
+        self.entry = entry
+        return entry[1], reach
 
 
 _LAST = _LastNeighbours()
