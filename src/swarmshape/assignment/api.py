@@ -242,13 +242,8 @@ def assign(positions, slots, *, objective: Objective | str = Objective.SUM,
 def _sparse_assign(positions, slots, objective, warm):
     previous = None if warm is None else (warm.slot_of, warm.solver_slot_duals)
     slot_of, drone_duals, slot_duals, solver_duals, stats = solve_geometric(positions, slots, objective, previous)
-    gap = slots[slot_of] - positions
-    moved = np.sqrt(np.einsum("ij,ij->i", gap, gap))
-    cost = float(moved.sum() if objective is Objective.SUM else np.dot(moved, moved))
-    return Assignment(slot_of=slot_of.astype(np.int64), cost=cost, objective=objective, transform=Transform.EXACT,
-                      drone_duals=drone_duals, slot_duals=slot_duals, total_distance_m=float(moved.sum()),
-                      max_distance_m=float(moved.max()), n_reaugmented=int(stats["augmented"]),
-                      solver_slot_duals=solver_duals, method="sparse")
+    return _oriented_result(positions, slots, objective, False, slot_of, drone_duals, slot_duals,
+                            int(stats["augmented"]), solver_duals)
 
 
 def _sparse_rectangular_assign(positions, slots, objective, warm):
@@ -298,8 +293,8 @@ def _sparse_priority_assign(positions, slots, objective, priority, warm_start):
         augmented = int(stats["augmented"])
     full_labels = np.zeros(slots.shape[0])
     full_labels[columns] = labels
-    result = _oriented_result(positions, slots, objective, False, columns[col_of_row], None, None, augmented)
-    return replace(result, solver_slot_duals=full_labels)
+    return _oriented_result(positions, slots, objective, False, columns[col_of_row], None, None, augmented,
+                            full_labels)
 
 
 def _sparse_bottleneck_assign(positions, slots):
@@ -311,7 +306,10 @@ def _sparse_bottleneck_assign(positions, slots):
                             column_duals, int(stats["tie_break"]["augmented"]))
 
 
-def _oriented_result(positions, slots, objective, transposed, col_of_row, row_duals, column_duals, augmented):
+def _oriented_result(positions, slots, objective, transposed, col_of_row, row_duals, column_duals, augmented,
+                     solver_slot_duals=None):
+    """A sparse solve's :class:`Assignment`: rows were the slots when ``transposed``; costs and
+    distances from the coordinates; ``solver_slot_duals`` (default the slot labels) for warm starts."""
     if transposed:
         slot_of = np.full(positions.shape[0], -1, dtype=np.int64)
         slot_of[col_of_row] = np.arange(slots.shape[0])
@@ -325,7 +323,8 @@ def _oriented_result(positions, slots, objective, transposed, col_of_row, row_du
     return Assignment(slot_of=slot_of, cost=float(cost), objective=objective, transform=Transform.EXACT,
                       drone_duals=drone_duals, slot_duals=slot_duals, total_distance_m=float(moved.sum()),
                       max_distance_m=float(moved.max()), n_reaugmented=augmented,
-                      solver_slot_duals=slot_duals, method="sparse")
+                      solver_slot_duals=slot_duals if solver_slot_duals is None else solver_slot_duals,
+                      method="sparse")
 
 
 def _validate_priority(slot_priority, m):

@@ -28,9 +28,9 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from .costs import Objective
-from .scale import (CANDIDATES_PER_POINT, COARSE_FACTOR, MAX_ROUNDS, MULTISCALE_MIN, NEAREST_HELD_SHARE,
-                    WARM_SQUARED_CANDIDATES, _knn_pairs, _normalised, _objective_costs, _unique_sorted,
-                    centred_terms, join_pairs, restrict, solve_geometric)
+from .scale import (CANDIDATES_PER_POINT, MAX_ROUNDS, MULTISCALE_MIN, NEAREST_HELD_SHARE, WARM_SQUARED_CANDIDATES,
+                    _knn_pairs, _normalised, _unique_sorted, centred_terms, coarse_start, join_pairs, restrict,
+                    solve_geometric)
 from .keeping import held_nearest
 from .sparse_km import sparse_solve
 from .violations import VIOLATORS_PER_ROW, LiftedQueries, distance_violators
@@ -102,31 +102,12 @@ def extended_state(col_of_row, n_columns):
     return np.concatenate([col_of_row, np.nonzero(empty)[0]])
 
 
-def _coarse_start(local_r, local_c, objective, k):
-    """Start labels and edges from the same problem on every ``COARSE_FACTOR``-th row and column
-    (as :func:`.scale._coarse_start`): a fine column takes the tangent label ``C(i*, j) - U_i*``
-    of the coarse row matched to its nearest coarse column, or 0 when that column stays empty."""
-    n, m = local_r.shape[0], local_c.shape[0]
-    direction = np.array([0.5377, 0.8012, 0.2623])
-    count_r, count_c = n // COARSE_FACTOR, m // COARSE_FACTOR
-    sub_r = np.argsort(local_r @ direction, kind="stable")[::COARSE_FACTOR][:count_r]
-    sub_c = np.argsort(local_c @ direction, kind="stable")[::COARSE_FACTOR][:count_c]
-    if count_r == count_c:
-        col_c, u_c, _, _, _ = solve_geometric(local_r[sub_r], local_c[sub_c], objective, k=k)
-    else:
-        col_c, u_c, _, _, _ = solve_rectangular(local_r[sub_r], local_c[sub_c], objective, k=k)
-    owner_of_coarse = np.full(count_c, -1, dtype=np.int64)
-    owner_of_coarse[col_c] = np.arange(count_r)
-    _, nearest_coarse = cKDTree(local_c[sub_c]).query(local_c, workers=-1)
-    owner = owner_of_coarse[nearest_coarse]
-    owned = owner >= 0
-    labels = np.zeros(m)
-    labels[owned] = _objective_costs(objective, local_r[sub_r[owner[owned]]], local_c[owned]) - u_c[owner[owned]]
-    _, nearest_row = cKDTree(local_r[sub_r]).query(local_r, workers=-1)
-    anchor = sub_c[col_c[nearest_row]]
-    _, around = cKDTree(local_c).query(local_c[anchor], k=min(k, m), workers=-1)
-    around = around.reshape(n, -1)
-    return labels, np.repeat(np.arange(n), around.shape[1]), around.reshape(-1)
+def _coarse_solver(objective, k):
+    """The coarse subproblem's solver: square when the subsample happens to be, else rectangular."""
+    def solve(rows, columns):
+        inner = solve_geometric if rows.shape[0] == columns.shape[0] else solve_rectangular
+        return inner(rows, columns, objective, k=k)
+    return solve
 
 
 def _cold_pairs(local_r, local_c, objective, k, lifted, col_term, optional):
@@ -139,7 +120,8 @@ def _cold_pairs(local_r, local_c, objective, k, lifted, col_term, optional):
     parts_r, parts_c = [near_r, norm_r, rank_r, first_r, dummy_r], [near_c, norm_c, rank_c, first_c, dummy_c]
     state = None
     if n >= MULTISCALE_MIN:
-        labels, coarse_r, coarse_c = _coarse_start(local_r, local_c, objective, 2 * k)
+        solver = _coarse_solver(objective, 2 * k)
+        labels, coarse_r, coarse_c = coarse_start(local_r, local_c, objective, 2 * k, solver)
         parts_r.append(coarse_r)
         parts_c.append(coarse_c)
         state = (np.full(m, -1, dtype=np.int64), labels)

@@ -140,32 +140,40 @@ def _objective_costs(objective, a, b):
     return squared if objective is Objective.SUM_SQUARED else np.sqrt(squared)
 
 
-def _coarse_start(positions, slots, objective, k):
+def coarse_start(positions, slots, objective, k, solve=None):
     """Initial slot labels and candidate edges from the same problem on a subsample (recursively).
 
     Every ``COARSE_FACTOR``-th drone and slot (in their order along a fixed oblique direction, so
-    the subsample is spread out) are matched exactly first. A fine slot ``j`` then starts with the
-    label it would have if the coarse drone ``i*`` matched to its nearest coarse slot took it:
-    ``V_j = C(i*, j) - U_i*`` (the coarse potential's tangent, exact at the coarse slots); and each
+    the subsample is spread out) are matched exactly first, by ``solve(drones, slots)`` (default
+    :func:`solve_geometric`; any solver returning ``col_of_row, drone labels, ...``). A fine slot
+    ``j`` then starts with the label it would have if the coarse drone ``i*`` matched to its
+    nearest coarse slot took it: ``V_j = C(i*, j) - U_i*`` (the coarse potential's tangent, exact
+    at the coarse slots), or 0 when that coarse slot stays empty (rectangular problems); and each
     fine drone gets the ``k`` fine slots nearest the coarse partner of its nearest coarse drone as
     candidates. With labels that already price the regions of the formation, the shortest paths of
     the fine solve stay short. Returns ``V`` (labels of the objective's own matrix) and edges.
     """
+    n, m = positions.shape[0], slots.shape[0]
     direction = np.array([0.5377, 0.8012, 0.2623])
-    count = positions.shape[0] // COARSE_FACTOR
-    sub_p = np.argsort(positions @ direction, kind="stable")[::COARSE_FACTOR][:count]
-    sub_s = np.argsort(slots @ direction, kind="stable")[::COARSE_FACTOR][:count]
-    col_c, u_c, v_c, _, _ = solve_geometric(positions[sub_p], slots[sub_s], objective, k=k)
-    drone_of_coarse_slot = np.empty(count, dtype=np.int64)
-    drone_of_coarse_slot[col_c] = np.arange(count)
-    _, nearest_coarse_slot = cKDTree(slots[sub_s]).query(slots)
+    count_p, count_s = n // COARSE_FACTOR, m // COARSE_FACTOR
+    sub_p = np.argsort(positions @ direction, kind="stable")[::COARSE_FACTOR][:count_p]
+    sub_s = np.argsort(slots @ direction, kind="stable")[::COARSE_FACTOR][:count_s]
+    if solve is None:
+        def solve(drones, targets):
+            return solve_geometric(drones, targets, objective, k=k)
+    col_c, u_c = solve(positions[sub_p], slots[sub_s])[:2]
+    drone_of_coarse_slot = np.full(count_s, -1, dtype=np.int64)
+    drone_of_coarse_slot[col_c] = np.arange(count_p)
+    _, nearest_coarse_slot = cKDTree(slots[sub_s]).query(slots, workers=-1)
     owner = drone_of_coarse_slot[nearest_coarse_slot]
-    labels = _objective_costs(objective, positions[sub_p[owner]], slots) - u_c[owner]
-    _, nearest_coarse_drone = cKDTree(positions[sub_p]).query(positions)
+    owned = owner >= 0
+    labels = np.zeros(m)
+    labels[owned] = _objective_costs(objective, positions[sub_p[owner[owned]]], slots[owned]) - u_c[owner[owned]]
+    _, nearest_coarse_drone = cKDTree(positions[sub_p]).query(positions, workers=-1)
     anchor = sub_s[col_c[nearest_coarse_drone]]
-    _, around = cKDTree(slots).query(slots[anchor], k=min(k, slots.shape[0]))
-    around = around.reshape(positions.shape[0], -1)
-    return labels, np.repeat(np.arange(positions.shape[0]), around.shape[1]), around.reshape(-1)
+    _, around = cKDTree(slots).query(slots[anchor], k=min(k, m), workers=-1)
+    around = around.reshape(n, -1)
+    return labels, np.repeat(np.arange(n), around.shape[1]), around.reshape(-1)
 
 
 def _cold_pairs(positions, slots, objective, p_c, s_c, col_term, k):
@@ -177,7 +185,7 @@ def _cold_pairs(positions, slots, objective, p_c, s_c, col_term, k):
     parts_r, parts_c = [rows, extra_rows, rank_rows], [cols, extra_cols, rank_cols]
     state = None
     if n >= MULTISCALE_MIN:
-        labels, coarse_rows, coarse_cols = _coarse_start(positions, slots, objective, 2 * k)
+        labels, coarse_rows, coarse_cols = coarse_start(positions, slots, objective, 2 * k)
         parts_r.append(coarse_rows)
         parts_c.append(coarse_cols)
         squared = objective is Objective.SUM_SQUARED
