@@ -150,7 +150,9 @@ def test_saturates_within_is_hall_on_a_small_example():
 
 
 @pytest.mark.parametrize("lost", [0, 40, -40])
-def test_assign_bottleneck_at_scale_is_sparse_exact_and_verified(lost):
+def test_assign_bottleneck_at_scale_is_sparse_exact_and_verified(lost, monkeypatch):
+    import swarmshape.assignment.api as api
+
     rng = np.random.default_rng(11)
     n = SPARSE_MIN_DRONES + 100
     grid = grid_formation(n, columns=33, spacing_m=2.5).offsets
@@ -161,8 +163,11 @@ def test_assign_bottleneck_at_scale_is_sparse_exact_and_verified(lost):
     assert result.method == "sparse"
     cost = cost_matrix(positions, slots, "bottleneck")
     assert verify(cost, result) and verify_points(positions, slots, result)
-    dense = assign(positions[:999], slots[:999], objective="bottleneck")  # a dense reference below the switch
-    assert dense.method == "dense" and verify(cost[:999, :999], dense)
+    with monkeypatch.context() as patch:  # the dense path on the same problem
+        patch.setattr(api, "SPARSE_MIN_DRONES", 10**9)
+        dense = assign(positions, slots, objective="bottleneck")
+    assert dense.method == "dense" and result.cost == pytest.approx(dense.cost, rel=1e-12)
+    assert result.total_distance_m == pytest.approx(dense.total_distance_m, rel=1e-12)  # the same tie-break
     # a matching whose longest move is not least is rejected, and so are wrong duals or a wrong cost
     assigned = np.nonzero(result.slot_of >= 0)[0]
     worse = result.slot_of.copy()

@@ -102,14 +102,11 @@ def _rectangular_signs(u, v, slot_of, slots_used, scale) -> bool:
     return True
 
 
-def _shorter_matching_exists(positions, slots, slot_of, threshold):
+def _shorter_matching_exists(positions, slots, assignment, threshold):
     """True if ``min(N, M)`` pairs all shorter than ``threshold`` (m) can be matched."""
-    slot_of = np.asarray(slot_of, dtype=np.int64)
     if positions.shape[0] <= slots.shape[0]:
-        return saturates_within(positions, slots, threshold, slot_of, strict=True)[0]
-    drone_of_slot = np.full(slots.shape[0], -1, dtype=np.int64)
-    drone_of_slot[slot_of[slot_of >= 0]] = np.nonzero(slot_of >= 0)[0]
-    return saturates_within(slots, positions, threshold, drone_of_slot, strict=True)[0]
+        return saturates_within(positions, slots, threshold, assignment.slot_of, strict=True)[0]
+    return saturates_within(slots, positions, threshold, assignment.drone_of_slot(slots.shape[0]), strict=True)[0]
 
 
 def verify_points(positions, slots, assignment: Assignment, *, rtol: float = 1e-9) -> bool:
@@ -153,7 +150,7 @@ def verify_points(positions, slots, assignment: Assignment, *, rtol: float = 1e-
     if assignment.objective is Objective.BOTTLENECK:
         longest = float(matched.max(initial=0.0))
         if not abs(longest - assignment.cost) <= scale or _shorter_matching_exists(
-                positions - origin, slots - origin, assignment.slot_of, longest - scale):
+                positions - origin, slots - origin, assignment, longest - scale):
             return False
         longest += scale
     worst, _ = all_pairs_violations(positions - origin, slots - origin, u, v, squared, scale, keep=1,
