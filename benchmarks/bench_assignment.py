@@ -32,8 +32,9 @@ import time
 import numpy as np
 from scipy.optimize import linear_sum_assignment as scipy_lsa
 
-from swarmshape.assignment import assign, cost_matrix, km, linear_sum_assignment
-from swarmshape.formations import v_formation
+from swarmshape.assignment.dense import km
+from swarmshape.assignment import assign, cost_matrix, linear_sum_assignment
+from swarmshape.model.formations import v_formation
 
 try:
     import lap

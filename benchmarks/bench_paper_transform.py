@@ -17,7 +17,7 @@ import argparse
 import numpy as np
 
 from swarmshape.assignment import assign
-from swarmshape.formations import v_formation
+from swarmshape.model.formations import v_formation
 
 N_FOLLOWERS = 119
 

@@ -25,9 +25,9 @@ from concurrent.futures import ProcessPoolExecutor
 import numpy as np
 from scipy.spatial.distance import pdist
 
-from swarmshape.formations import circle_formation, grid_formation, lines_formation, sphere_formation
-from swarmshape.scenario import scenario_from_dict
-from swarmshape.simulation import simulate
+from swarmshape.model.formations import circle_formation, grid_formation, lines_formation, sphere_formation
+from swarmshape.model.scenario import scenario_from_dict
+from swarmshape.sim.loop import simulate
 
 SAFETY_M = 5.0
 NEED_M = 2 * math.sqrt(2) * SAFETY_M / 2

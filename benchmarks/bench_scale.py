@@ -42,7 +42,7 @@ import textwrap
 CHILD = textwrap.dedent("""
     import json, resource, sys, time
     import numpy as np
-    from swarmshape.formations import grid_formation, sphere_formation, v_formation
+    from swarmshape.model.formations import grid_formation, sphere_formation, v_formation
 
     kind, solver, n = sys.argv[1], sys.argv[2], int(sys.argv[3])
     rng = np.random.default_rng(0)
@@ -103,7 +103,7 @@ CHILD = textwrap.dedent("""
         out["total"] = float(cost[rows, cols].sum())
     elif solver in ("scipy-sparse", "ortools-sparse", "ortools-dense"):
         if solver.endswith("sparse"):  # our final candidate graph (square instances)
-            from swarmshape.assignment import scale
+            from swarmshape.assignment.sparse import scale
             from swarmshape.assignment.costs import Objective
             captured = {}
             real = scale.sparse_solve

@@ -26,7 +26,7 @@ from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
-from swarmshape.formations import grid_formation, sphere_formation
+from swarmshape.model.formations import grid_formation, sphere_formation
 
 
 def post(root, path, data, timeout=600):

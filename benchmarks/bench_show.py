@@ -22,12 +22,12 @@ import time
 from collections import defaultdict
 from pathlib import Path
 
-from swarmshape import stages
+from swarmshape.sim import stages
 from swarmshape.io import write_summary, write_trajectories
-from swarmshape.recorder import StreamRecorder
-from swarmshape.safety import SafetyMonitor
-from swarmshape.scenario import resolve_scenario
-from swarmshape import simulation
+from swarmshape.sim.recorder import StreamRecorder
+from swarmshape.safety.monitor import SafetyMonitor
+from swarmshape.model.scenario import resolve_scenario
+from swarmshape.sim import loop as simulation
 
 SPENT = defaultdict(float)
 
@@ -79,7 +79,7 @@ def main(argv=None):
     summary = result.summary()
     write_summary(summary, args.out)
     write_trajectories(result, args.out)
-    from swarmshape.plotting import save_figures
+    from swarmshape.viz.plotting import save_figures
 
     save_figures(result, args.out)
     outputs = time.perf_counter() - started

@@ -13,8 +13,8 @@ from __future__ import annotations
 import argparse
 import math
 
-from swarmshape.scenario import resolve_scenario
-from swarmshape.simulation import simulate
+from swarmshape.model.scenario import resolve_scenario
+from swarmshape.sim.loop import simulate
 
 
 def run(n, seconds, policy):

@@ -26,7 +26,8 @@ from pathlib import Path
 
 import pyarrow.parquet as pq
 
-from swarmshape.sweep import SweepPlan, execute, execute_serial, parse_seeds
+from swarmshape.sweep import execute
+from swarmshape.sweep import SweepPlan, execute_serial, parse_seeds
 from swarmshape.sweep.rows import warm_up
 
 TIMINGS = {"wall_time_s", "task_seconds", "solve_ms_mean", "solve_ms_max"}
@@ -44,8 +45,8 @@ def _rows(out):
 
 PLAIN = """
 import sys
-from swarmshape.scenario import resolve_scenario
-from swarmshape.simulation import simulate
+from swarmshape.model.scenario import resolve_scenario
+from swarmshape.sim.loop import simulate
 from swarmshape.sweep.rows import warm_up
 warm_up()
 print("ready", flush=True)

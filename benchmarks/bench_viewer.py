@@ -22,9 +22,9 @@ from pathlib import Path
 
 import numpy as np
 
-from swarmshape.formations import sphere_formation, torus_formation
-from swarmshape.recorder import StreamRecorder
-from swarmshape.viewer import write_viewer
+from swarmshape.model.formations import sphere_formation, torus_formation
+from swarmshape.sim.recorder import StreamRecorder
+from swarmshape.viz.viewer import write_viewer
 
 
 def synthetic_run(folder: Path, drones: int, frames: int) -> None:

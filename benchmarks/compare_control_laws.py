@@ -16,9 +16,9 @@ import argparse
 
 import numpy as np
 
-from swarmshape.metrics import slot_error
-from swarmshape.scenario import resolve_scenario
-from swarmshape.simulation import simulate
+from swarmshape.analysis.metrics import slot_error
+from swarmshape.model.scenario import resolve_scenario
+from swarmshape.sim.loop import simulate
 
 
 def overshoot_m(result) -> float:

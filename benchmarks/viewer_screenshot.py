@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from swarmshape.viewer import write_viewer
+from swarmshape.viz.viewer import write_viewer
 
 
 def main(argv=None):

@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from swarmshape.assigner import Assigner, distance_norm
-from swarmshape.scenario import AssignmentConfig
+from swarmshape.sim.matching_policy import Assigner, distance_norm
+from swarmshape.model.scenario import AssignmentConfig
 
 SLOTS = np.array([[1.0, 0, 0], [9.0, 0, 0]])
 # first the drones sit at 9 m and 1 m (drone 0 -> slot 1); then they move to 0 m and 10 m, where

@@ -6,10 +6,10 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.optimize import linear_sum_assignment as scipy_lsa
 
-import swarmshape.assignment.rectangular as rectangular
+import swarmshape.assignment.sparse.rectangular as rectangular
 from swarmshape.assignment import SPARSE_MIN_DRONES, Objective, assign, cost_matrix, verify, verify_points
-from swarmshape.assignment.keeping import _LastNeighbours, held_nearest
-from swarmshape.formations import grid_formation, sphere_formation, v_formation
+from swarmshape.assignment.sparse.keeping import _LastNeighbours, held_nearest
+from swarmshape.model.formations import grid_formation, sphere_formation, v_formation
 
 
 def rectangular_instances(n, m, rng):
@@ -103,7 +103,7 @@ def test_held_nearest_is_the_exact_nearest_slot(seed, noise, shift):
     held = rng.permutation(300)[:250]
     points = slots[held] + rng.normal(0, noise, (250, 3))
     points[:5] += 30.0  # a few drones far from their slot: the tree answers those
-    import swarmshape.assignment.keeping as keeping
+    import swarmshape.assignment.sparse.keeping as keeping
     keeping._LAST = _LastNeighbours()
     held_nearest(points, slots, held, 3)  # caches the lists for these slots
     moved = slots + rng.uniform(-1, 1, slots.shape) * shift / np.sqrt(3)
@@ -121,7 +121,7 @@ def test_held_nearest_is_the_exact_nearest_slot(seed, noise, shift):
 
 from dataclasses import replace  # noqa: E402
 
-from swarmshape.assignment.bottleneck_scale import saturates_within, solve_bottleneck_points  # noqa: E402
+from swarmshape.assignment.sparse.bottleneck import saturates_within, solve_bottleneck_points  # noqa: E402
 
 
 @pytest.mark.parametrize("n, m", [(4, 4), (60, 60), (50, 80), (300, 300)])

@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 from scipy.optimize import linear_sum_assignment as scipy_lsa
 
-import swarmshape.assignment.scale as scale
+import swarmshape.assignment.sparse.scale as scale
 from swarmshape.assignment import SPARSE_MIN_DRONES, Objective, assign, cost_matrix, verify, verify_points
-from swarmshape.assignment.sparse_km import sparse_solve
-from swarmshape.formations import grid_formation, sphere_formation, v_formation
+from swarmshape.assignment.sparse.km import sparse_solve
+from swarmshape.model.formations import grid_formation, sphere_formation, v_formation
 
 
 def instances(n, rng):

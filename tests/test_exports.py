@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from swarmshape.cli import main
-from swarmshape.crazyflie import HEADER, Poly7Fit, evaluate, fit_poly7
-from swarmshape.exports import SKYBRUSH_HEADER, SkybrushFormatError, read_skybrush, skybrush_keyframe
-from swarmshape.runs import load_run
+from swarmshape.shows.crazyflie import HEADER, Poly7Fit, evaluate, fit_poly7
+from swarmshape.shows.skybrush import SKYBRUSH_HEADER, SkybrushFormatError, read_skybrush, skybrush_keyframe
+from swarmshape.io.runs import load_run
 
 
 @pytest.fixture(scope="module")

@@ -3,10 +3,10 @@
 import numpy as np
 import pytest
 
-from swarmshape.actuators import GRAVITY_MPS2, QuadrotorParams, attitude_from_thrust, rotor_speeds, thrust_vector
-from swarmshape.control import VehicleParams, braking_law, paper_law
-from swarmshape.dynamics import SwarmState, step
-from swarmshape.leader import peak_acceleration, plan_leader
+from swarmshape.sim.actuators import GRAVITY_MPS2, QuadrotorParams, attitude_from_thrust, rotor_speeds, thrust_vector
+from swarmshape.sim.control import VehicleParams, braking_law, paper_law
+from swarmshape.sim.dynamics import SwarmState, step
+from swarmshape.model.leader import peak_acceleration, plan_leader
 
 
 def test_leader_reaches_target_position_and_velocity_within_limit():
@@ -131,10 +131,10 @@ def test_non_finite_or_bad_state_names_the_drone(call, message):
 def test_every_run_drives_the_actuator_chain(tmp_path, capsys):
     import json
 
-    from swarmshape.actuators import QuadrotorParams
+    from swarmshape.sim.actuators import QuadrotorParams
     from swarmshape.cli import main
-    from swarmshape.scenario import resolve_scenario
-    from swarmshape.simulation import simulate
+    from swarmshape.model.scenario import resolve_scenario
+    from swarmshape.sim.loop import simulate
 
     short = ["duration_s=2.0", "swarm.n_drones=12"]
     result = simulate(resolve_scenario("exp1", short))

@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from swarmshape import formations as f
+from swarmshape.model import formations as f
 
 
 @pytest.mark.parametrize("n", [1, 2, 7, 119, 500])

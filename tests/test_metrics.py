@@ -5,8 +5,8 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-import swarmshape.metrics as metrics
-from swarmshape.metrics import phase_metrics, settle_time, steady_error, tracked_follower, worst_slot_distance
+import swarmshape.analysis.metrics as metrics
+from swarmshape.analysis.metrics import phase_metrics, settle_time, steady_error, tracked_follower, worst_slot_distance
 
 
 def test_settle_time_cases():

@@ -7,17 +7,17 @@ import numpy as np
 import pytest
 
 from swarmshape.cli import main
-from swarmshape.faults import LeaderLink
-from swarmshape.formations import circle_formation, lines_formation
+from swarmshape.sim.faults import LeaderLink
+from swarmshape.model.formations import circle_formation, lines_formation
 from swarmshape.io import write_summary
-from swarmshape.safety import PDIST_MAX_DRONES, SafetyLimits, SafetyMonitor
-from swarmshape.scenario import resolve_scenario
-from swarmshape.simulation import SimulationError, _check_finite, simulate
-from swarmshape.reactive import reactive_separation
+from swarmshape.safety.monitor import PDIST_MAX_DRONES, SafetyLimits, SafetyMonitor
+from swarmshape.model.scenario import resolve_scenario
+from swarmshape.sim.loop import SimulationError, _check_finite, simulate
+from swarmshape.safety.reactive import reactive_separation
 from scipy.spatial.distance import pdist
 
 from swarmshape.assignment import assign
-from swarmshape.transitions import leader_clearance, plan_safe_transition
+from swarmshape.safety.capt import leader_clearance, plan_safe_transition
 
 SHORT = ["swarm.n_drones=25", "duration_s=30.0", "swarm.initial_spread_m=60.0"]
 
@@ -43,7 +43,7 @@ def test_monitor_finds_hand_made_near_miss_with_time_pair_and_place():
 
 
 def test_monitor_kd_tree_path_agrees_with_all_pairs(monkeypatch):
-    import swarmshape.safety as safety
+    import swarmshape.safety.monitor as safety
 
     rng = np.random.default_rng(0)
     n = PDIST_MAX_DRONES + 100  # above the switch-over: the k-d tree branch
@@ -162,7 +162,7 @@ class _DirectLink:
 
 
 def test_zero_delay_reproduces_the_run_without_link_layer_and_delay_costs_accuracy(monkeypatch):
-    import swarmshape.simulation as simulation
+    import swarmshape.sim.loop as simulation
 
     zero = simulate(resolve_scenario("exp1", SHORT + ["link.delay_s=0.0", "link.loss_probability=0.0"]))
     with monkeypatch.context() as patch:
@@ -326,7 +326,7 @@ def test_loss_with_slot_priorities_keeps_the_inner_slots_filled():
 
 def _inject_nan(monkeypatch, drone, at_s):
     """Make drone ``drone``'s position NaN in the state that the integrator returns for ``at_s``."""
-    import swarmshape.simulation as simulation
+    import swarmshape.sim.loop as simulation
 
     real_step = simulation.step
 

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from swarmshape.cli import main
-from swarmshape.scenario import ScenarioError, builtin_scenarios, load_scenario, scenario_from_dict
-from swarmshape.simulation import simulate
+from swarmshape.model.scenario import ScenarioError, builtin_scenarios, load_scenario, scenario_from_dict
+from swarmshape.sim.loop import simulate
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIO_FILES = sorted((ROOT / "scenarios").glob("*.toml"))
@@ -53,8 +53,8 @@ def test_same_seed_identical_summary_and_trajectories(tmp_path):
 
 
 def test_cli_end_to_end_writes_contract_with_the_librarys_numbers(tmp_path):
-    from swarmshape.io import _finite, _plain
-    from swarmshape.scenario import resolve_scenario
+    from swarmshape.io import to_json
+    from swarmshape.model.scenario import resolve_scenario
 
     out = tmp_path / "run"
     command = [sys.executable, "-m", "swarmshape.cli", "run", "exp1", "--out", str(out), "--quiet"] + \
@@ -69,7 +69,7 @@ def test_cli_end_to_end_writes_contract_with_the_librarys_numbers(tmp_path):
         assert key in summary
     # the same scenario through the library: every figure agrees to the last digit
     library = simulate(resolve_scenario("exp1", SHORT))
-    expected = json.loads(json.dumps(_finite(library.summary()), default=_plain))
+    expected = json.loads(to_json(library.summary()))
     for timing in ("wall_time_s", "assignment_solve_ms"):
         summary.pop(timing), expected.pop(timing)
     assert summary == expected
@@ -212,7 +212,7 @@ def test_assignment_policy_and_hysteresis_control_slot_changes(overrides, expect
 
 
 def test_csv_in_scientific_notation_keeps_its_first_row(tmp_path):
-    from swarmshape.scenario import read_points_csv
+    from swarmshape.model.scenario import read_points_csv
 
     path = tmp_path / "points.csv"
     np.savetxt(path, np.array([[1.5, -2.0, 3.0], [4.0, 5.0, 6.0]]), delimiter=",")  # "1.500000000000000000e+00,..."

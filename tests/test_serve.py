@@ -14,9 +14,9 @@ import numpy as np
 import pytest
 
 from swarmshape.cli import main
-from swarmshape.formations import grid_formation, sphere_formation
-from swarmshape.planning import match_points, plan_transition, transition_clearance
-from swarmshape.serve import MAX_POINTS, create_app
+from swarmshape.model.formations import grid_formation, sphere_formation
+from swarmshape.shows.planning import match_points, plan_transition, transition_clearance
+from swarmshape.serve.app import MAX_POINTS, create_app
 
 
 @pytest.fixture(scope="module")

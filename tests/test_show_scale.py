@@ -10,12 +10,12 @@ from hypothesis import strategies as st
 from scipy.spatial import cKDTree
 
 from swarmshape.cli import main
-from swarmshape.formations import torus_formation
-from swarmshape.recorder import StreamRecorder, open_recording
-from swarmshape.safety import SafetyLimits, SafetyMonitor
-from swarmshape.scenario import ScenarioError, resolve_scenario, scenario_from_dict
-from swarmshape.separation import segment_minimum
-from swarmshape.simulation import SimulationError, simulate
+from swarmshape.model.formations import torus_formation
+from swarmshape.sim.recorder import StreamRecorder, open_recording
+from swarmshape.safety.monitor import SafetyLimits, SafetyMonitor
+from swarmshape.model.scenario import ScenarioError, resolve_scenario, scenario_from_dict
+from swarmshape.safety.separation import segment_minimum
+from swarmshape.sim.loop import SimulationError, simulate
 
 vector = st.lists(st.floats(-50, 50, allow_nan=False), min_size=3, max_size=3).map(np.array)
 
@@ -89,7 +89,7 @@ def test_stream_recording_matches_memory_and_keeps_units(tmp_path):
 
 
 def test_an_interrupted_streamed_run_keeps_every_frame_up_to_the_stop(tmp_path, monkeypatch):
-    import swarmshape.simulation as simulation
+    import swarmshape.sim.loop as simulation
 
     calls = {"n": 0}
     real = simulation.thrust_vector

@@ -12,9 +12,10 @@ import pyarrow.parquet as pq
 import pytest
 
 from swarmshape.cli import main
-from swarmshape.scenario import resolve_scenario
-from swarmshape.simulation import simulate
-from swarmshape.sweep import SweepError, SweepPlan, execute, execute_serial, parse_grid, parse_seeds, plan_from_file
+from swarmshape.model.scenario import resolve_scenario
+from swarmshape.sim.loop import simulate
+from swarmshape.sweep import execute
+from swarmshape.sweep import SweepError, SweepPlan, execute_serial, parse_grid, parse_seeds, plan_from_file
 
 SHORT = ("swarm.n_drones=10", "duration_s=1.5", "swarm.initial_spread_m=60.0")
 TIMINGS = ("wall_time_s", "task_seconds", "solve_ms_mean", "solve_ms_max")
@@ -88,8 +89,8 @@ def test_local_cluster_rows_equal_serial_runs_and_swarmshape_run_and_resume(tmp_
     # a row is what `swarmshape run` gives for the same scenario, overrides and seed
     spec = plan.runs()[3]
     summary = simulate(resolve_scenario("exp1", spec.all_overrides())).summary()
-    from swarmshape.io import _finite, _plain
-    expected = json.loads(json.dumps(_finite(summary), default=_plain))
+    from swarmshape.io import to_json
+    expected = json.loads(to_json(summary))
     expected.pop("wall_time_s"), expected.pop("assignment_solve_ms")
     assert _comparable(a[spec.run_id])[1] == expected
     assert a[spec.run_id]["param.control.law"] == "braking" and a[spec.run_id]["seed"] == 1

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from swarmshape.cli import main
-from swarmshape.recorder import open_recording
-from swarmshape.viewer import MISSING, decode_track, encode_track
+from swarmshape.sim.recorder import open_recording
+from swarmshape.viz.viewer import MISSING, decode_track, encode_track
 
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 BROWSER_ARGS = ["--no-sandbox", "--use-gl=swiftshader", "--enable-unsafe-swiftshader"]

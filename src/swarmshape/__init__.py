@@ -1,6 +1,6 @@
 """swarmshape: drone-swarm formation control with optimal Kuhn–Munkres slot assignment."""
 
-from .assignment import (
+from swarmshape.assignment import (
     Assignment,
     Objective,
     Transform,

@@ -21,10 +21,10 @@ cost_matrix
     The cost matrix an objective minimises.
 """
 
-from .api import SPARSE_MIN_DRONES, Assignment, assign
-from .certify import verify, verify_points
-from .costs import PAPER_EPSILON_M, Objective, Transform, cost_matrix
-from .lsa import linear_sum_assignment
+from swarmshape.assignment.api import SPARSE_MIN_DRONES, Assignment, assign
+from swarmshape.assignment.certify import verify, verify_points
+from swarmshape.assignment.costs import PAPER_EPSILON_M, Objective, Transform, cost_matrix
+from swarmshape.assignment.dense.lsa import linear_sum_assignment
 
 __all__ = [
     "Assignment",

@@ -6,13 +6,13 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from . import km
-from .bottleneck import bottleneck_threshold
-from .bottleneck_scale import solve_bottleneck_points
-from .costs import Objective, Transform, cost_matrix, paper_weights
-from .lsa import solve_oriented
-from .rectangular import extended_state, solve_rectangular
-from .scale import solve_geometric
+from swarmshape.assignment.dense import km
+from swarmshape.assignment.dense.bottleneck import bottleneck_threshold
+from swarmshape.assignment.sparse.bottleneck import solve_bottleneck_points
+from swarmshape.assignment.costs import Objective, Transform, cost_matrix, paper_weights
+from swarmshape.assignment.dense.lsa import solve_oriented
+from swarmshape.assignment.sparse.rectangular import extended_state, solve_rectangular
+from swarmshape.assignment.sparse.scale import solve_geometric
 
 __all__ = ["Assignment", "assign", "validate_points", "SPARSE_MIN_DRONES"]
 

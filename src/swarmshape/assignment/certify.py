@@ -4,11 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from .api import Assignment, validate_points
-from .bottleneck import has_matching_below
-from .bottleneck_scale import saturates_within
-from .costs import Objective, Transform, cost_matrix, paper_weights
-from .violations import all_pairs_violations
+from swarmshape.assignment.api import Assignment, validate_points
+from swarmshape.assignment.dense.bottleneck import has_matching_below
+from swarmshape.assignment.sparse.bottleneck import saturates_within
+from swarmshape.assignment.costs import Objective, Transform, cost_matrix, paper_weights
+from swarmshape.assignment.sparse.violations import all_pairs_violations
 
 __all__ = ["verify", "verify_points"]
 

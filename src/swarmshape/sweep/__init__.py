@@ -7,10 +7,10 @@ writes one row per run to ``out/study/rows/`` as runs finish and the table to
 same plan runs only what is missing.
 """
 
-from .execute import SweepOutcome, execute, execute_serial
-from .plan import RunSpec, SweepError, SweepPlan, parse_grid, parse_seeds, plan_from_file
-from .report import write_report
-from .rows import METRICS, run_row
+from swarmshape.sweep.execute import SweepOutcome, execute, execute_serial
+from swarmshape.sweep.plan import RunSpec, SweepError, SweepPlan, parse_grid, parse_seeds, plan_from_file
+from swarmshape.sweep.report import write_report
+from swarmshape.sweep.rows import METRICS, run_row
 
 __all__ = ["METRICS", "RunSpec", "SweepError", "SweepOutcome", "SweepPlan", "execute", "execute_serial",
            "parse_grid", "parse_seeds", "plan_from_file", "run_row", "write_report"]

@@ -13,9 +13,9 @@ import logging
 import os
 from dataclasses import dataclass
 
-from .plan import SweepPlan
-from .rows import run_row, warm_up
-from .store import RowStore
+from swarmshape.sweep.plan import SweepPlan
+from swarmshape.sweep.rows import run_row, warm_up
+from swarmshape.sweep.store import RowStore
 
 __all__ = ["SweepOutcome", "execute", "execute_serial"]
 

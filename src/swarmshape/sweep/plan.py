@@ -13,7 +13,7 @@ import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from ..scenario import ScenarioError, resolve_scenario, tomllib
+from swarmshape.model.scenario import ScenarioError, resolve_scenario, tomllib
 
 __all__ = ["RunSpec", "SweepPlan", "SweepError", "parse_seeds", "parse_grid", "plan_from_file"]
 

@@ -1,6 +1,6 @@
 """``swarmshape sweep-report OUT``: figures and a Markdown table from a sweep's ``results.parquet``.
 
-The sweep's plotting edge (like :mod:`swarmshape.plotting` for one run, the only other module
+The sweep's plotting edge (like :mod:`swarmshape.viz.plotting` for one run, the only other module
 that imports matplotlib):
 
 * ``distributions.png`` — box plots of the main metrics, one box per grid cell;
@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .stats import cell_label, cell_statistics, cells, numeric_keys, param_keys
+from swarmshape.analysis.sweep_stats import cell_label, cell_statistics, cells, numeric_keys, param_keys
 
 __all__ = ["write_report", "REPORT_METRICS"]
 

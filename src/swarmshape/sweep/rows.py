@@ -8,12 +8,11 @@ lost. A run that fails becomes a row with ``error`` set, not a crashed sweep.
 
 from __future__ import annotations
 
-import json
 import time
 import traceback
 
 
-from .plan import RunSpec
+from swarmshape.sweep.plan import RunSpec
 
 __all__ = ["run_row", "METRICS", "row_from_summary"]
 
@@ -53,7 +52,7 @@ def _number(value) -> float:
 
 def row_from_summary(spec: RunSpec, summary: dict | None, error: str | None) -> dict:
     """The table row of one run (``summary`` None for a run that failed before simulating)."""
-    from ..io import _finite, _plain
+    from swarmshape.io import to_json
 
     row = {"run_id": spec.run_id, "seed": spec.seed}
     row.update({f"param.{key}": value for key, value in spec.params})
@@ -65,15 +64,15 @@ def row_from_summary(spec: RunSpec, summary: dict | None, error: str | None) -> 
         except (KeyError, IndexError, TypeError):
             row[name] = float("nan")
     row["separation_violated"] = bool(summary is not None and summary["close_pairs"] > 0)
-    row["summary_json"] = None if summary is None else json.dumps(_finite(summary), default=_plain, allow_nan=False)
+    row["summary_json"] = None if summary is None else to_json(summary)
     return row
 
 
 def run_row(spec: RunSpec, keep_runs_dir: str | None = None) -> dict:
     """Run one spec (on a worker) and return its row; never raises for a failing run."""
-    from ..io import write_summary, write_trajectories
-    from ..scenario import ScenarioError, resolve_scenario
-    from ..simulation import SimulationError, simulate
+    from swarmshape.io import write_summary, write_trajectories
+    from swarmshape.model.scenario import ScenarioError, resolve_scenario
+    from swarmshape.sim.loop import SimulationError, simulate
 
     started = time.perf_counter()
     summary, error = None, None
@@ -102,8 +101,8 @@ def run_row(spec: RunSpec, keep_runs_dir: str | None = None) -> dict:
 def warm_up():
     """Import the simulation and load every compiled kernel on a worker (a 0.2 s, 4-drone run of
     Experiment 1) before it gets real tasks, so no task pays for it."""
-    from ..scenario import resolve_scenario
-    from ..simulation import simulate
+    from swarmshape.model.scenario import resolve_scenario
+    from swarmshape.sim.loop import simulate
 
     simulate(resolve_scenario("exp1", ["swarm.n_drones=4", "duration_s=0.2"]))
     return True

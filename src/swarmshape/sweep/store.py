@@ -11,7 +11,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from ..io import write_atomic
+from swarmshape.io import write_atomic
 
 __all__ = ["RowStore"]
 

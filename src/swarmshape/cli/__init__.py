@@ -1,0 +1,4 @@
+"""TODO"""
+from swarmshape.cli.main import main
+
+__all__ = ["main"]

@@ -1,0 +1,5 @@
+import sys
+
+from swarmshape.cli.main import main
+
+sys.exit(main())

@@ -1,0 +1,219 @@
+"""Safety monitor: closest approach, close pairs, speed, acceleration and altitude limits.
+
+:class:`SafetyMonitor` is updated once per integration step with the whole swarm's ``(N, 3)``
+arrays; speed, acceleration and altitude are checked at each update. Separation is checked
+*continuously*: the updates are buffered and, once per interval (the simulation closes one every
+control period; ``report`` closes the last), the exact closest approach of every candidate pair
+along the piecewise-quadratic paths through the recorded states is found
+(:mod:`swarmshape.safety.separation`), so a pair that touches between two samples is not missed.
+Candidate pairs: all pairs up to ``PDIST_MAX_DRONES`` drones, beyond that a k-d tree
+(``scipy.spatial.cKDTree``) query once per interval, O(N log N). Times are exact moments (the
+closest approach, the first crossing of the safety distance), not sample times.
+
+A drone with a non-finite position fails the separation check (it is reported with the first
+time it happened) and is left out of the distances, which NaN would otherwise hide.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from swarmshape.safety.separation import excursion_bound, interval_closest
+
+__all__ = ["SafetyLimits", "SafetyMonitor", "PDIST_MAX_DRONES"]
+
+PDIST_MAX_DRONES = 400  # above this, a k-d tree picks the candidate pairs instead of all pairs
+MAX_INTERVAL_STEPS = 64  # an interval is checked at least every this many updates
+
+
+@dataclass(frozen=True)
+class SafetyLimits:
+    """Limits a run is checked against; ``None`` means not checked.
+
+    distance_m : minimum separation of any two drones, m
+    max_speed_mps : m/s;  max_accel_mps2 : m/s^2;  min_altitude_m, max_altitude_m : z, m
+    """
+
+    distance_m: float
+    max_speed_mps: float | None = None
+    max_accel_mps2: float | None = None
+    min_altitude_m: float | None = None
+    max_altitude_m: float | None = None
+
+
+class SafetyMonitor:
+    """Running safety figures of one simulation (drone ids are indices into the swarm arrays)."""
+
+    def __init__(self, n: int, limits: SafetyLimits):
+        self.n, self.limits = n, limits
+        self.min_separation_m, self.min_separation_at_s = math.inf, math.nan
+        self.closest_pair = (-1, -1)
+        self.pairs: dict[tuple[int, int], dict] = {}
+        self.non_finite: dict | None = None  # first step with a non-finite position: time and drones
+        self._all_ids = np.arange(n)
+        self._samples: list = []  # (t, ids, position, velocity) of the open interval
+        self._triu = None
+        self.worst = {"speed": (0.0, math.nan, -1), "accel": (0.0, math.nan, -1),
+                      "low": (math.inf, math.nan, -1), "high": (-math.inf, math.nan, -1)}
+
+    def update(self, t: float, position, velocity, accel, active=None):
+        """Record one step. ``active`` (N,) bool selects the drones still flying (default all)."""
+        if active is None:
+            ids = self._all_ids
+        else:
+            ids = np.nonzero(active)[0]
+            position, velocity, accel = position[ids], velocity[ids], accel[ids]
+        finite = np.isfinite(position).all(axis=1)
+        if not finite.all():  # a drone whose position is unknown cannot be shown to be apart
+            if self.non_finite is None:
+                self.non_finite = {"at_s": t, "drones": ids[~finite].tolist()}
+            ids, position, velocity, accel = ids[finite], position[finite], velocity[finite], accel[finite]
+        self._buffer_sample(t, ids, position, velocity)
+        self._extreme("speed", t, np.sqrt(np.einsum("ij,ij->i", velocity, velocity)), ids, np.argmax)
+        self._extreme("accel", t, np.sqrt(np.einsum("ij,ij->i", accel, accel)), ids, np.argmax)
+        self._extreme("low", t, position[:, 2], ids, np.argmin)
+        self._extreme("high", t, position[:, 2], ids, np.argmax)
+
+    def _extreme(self, key, t, values, ids, pick):
+        if values.size == 0:
+            return
+        k = int(pick(values))
+        value = float(values[k])
+        better = value > self.worst[key][0] if pick is np.argmax else value < self.worst[key][0]
+        if better:
+            self.worst[key] = (value, t, int(ids[k]))
+
+    def _buffer_sample(self, t, ids, position, velocity):
+        """Add a sample to the open interval. A sample at the time of the last one replaces it
+        (the interval was ended there by :meth:`end_interval`, and the drones may have changed);
+        a change of the drones within an interval closes it for the drones of both first."""
+        samples = self._samples
+        if samples and samples[-1][0] == t:
+            samples.pop()
+        if samples and not np.array_equal(samples[0][1], ids):
+            both = np.intersect1d(samples[0][1], ids)
+            if both.size:
+                keep_old = np.isin(samples[0][1], both)
+                keep_new = np.isin(ids, both)
+                self._samples = [(ts, both, p[keep_old], v[keep_old]) for ts, _, p, v in samples]
+                self._samples.append((t, both, position[keep_new], velocity[keep_new]))
+                self.close_interval()
+            self._samples = []
+        self._samples.append((t, ids, np.array(position, float), np.array(velocity, float)))
+        if len(self._samples) > MAX_INTERVAL_STEPS:
+            self.close_interval()
+
+    def end_interval(self, t: float, position, velocity):
+        """End the open interval at ``t`` with the swarm's (N, 3) state then, for the drones the
+        interval holds, and check it (the simulation calls this at every control step, before a
+        fault may change who flies)."""
+        if self._samples and t > self._samples[-1][0]:
+            ids = self._samples[0][1]
+            self._samples.append((t, ids, np.array(position[ids], float), np.array(velocity[ids], float)))
+        self.close_interval()
+
+    def close_interval(self):
+        """Check the buffered interval's separation continuously; keep its last sample as the
+        next interval's first."""
+        samples = self._samples
+        if not samples:
+            return
+        ids = samples[0][1]
+        if ids.size >= 2:
+            self._separation(samples, ids)
+        self._samples = [samples[-1]]
+
+    def _separation(self, samples, ids):
+        safety = self.limits.distance_m
+        times = np.array([s[0] for s in samples])
+        positions = np.stack([s[2] for s in samples])
+        velocities = np.stack([s[3] for s in samples[:-1]]) if len(samples) > 1 else np.zeros((0, ids.size, 3))
+        dts = np.diff(times)
+        if dts.size == 0:  # one sample: a point check, as a degenerate step of zero motion
+            positions, velocities, dts = np.stack([positions[0], positions[0]]), np.zeros((1, ids.size, 3)), np.ones(1)
+            times = np.array([times[0], times[0] + 1.0])
+        reach = excursion_bound(positions, velocities, dts)
+        pairs = self._candidates(positions, reach, ids.size)
+        if pairs.shape[0] == 0:
+            return
+        best, a, b, step, tau, close = interval_closest(positions, velocities, dts, pairs, safety, self.min_separation_m,
+                                                        reach)
+        if a >= 0 and best < self.min_separation_m:
+            when = times[step] + min(tau, times[step + 1] - times[step]) if len(samples) > 1 else times[0]
+            self.min_separation_m, self.min_separation_at_s = float(best), float(when)
+            self.closest_pair = tuple(sorted((int(ids[a]), int(ids[b]))))
+        for i, j, gap, step_min, tau_min, step_first, tau_first, _ in close:
+            self._close_pair(samples, ids, positions, velocities, dts, times, int(i), int(j), float(gap),
+                             int(step_min), float(tau_min), int(step_first), float(tau_first))
+
+    def _candidates(self, positions, reach, n):
+        if n <= PDIST_MAX_DRONES:
+            if self._triu is None or self._triu[0] != n:
+                self._triu = (n, np.column_stack(np.triu_indices(n, 1)).astype(np.int64))
+            return self._triu[1]
+        start = positions[0]
+        tree = cKDTree(start)
+        reach = float(reach.max()) if reach.size else 0.0
+        threshold = max(self.limits.distance_m, self.min_separation_m)
+        if not np.isfinite(threshold):  # nothing measured yet: the nearest neighbours bound it
+            threshold = max(self.limits.distance_m, float(tree.query(start, k=2)[0][:, 1].min()))
+        return tree.query_pairs(threshold + 2 * reach + 1e-9, output_type="ndarray").astype(np.int64)
+
+    def _close_pair(self, samples, ids, positions, velocities, dts, times, i, j, gap, step_min, tau_min,
+                    step_first, tau_first):
+        a, b = int(ids[i]), int(ids[j])
+        key = (min(a, b), max(a, b))
+
+        def where(step, tau):
+            point = lambda k: positions[step, k] + velocities[step, k] * tau + 0.5 * tau * tau * (  # noqa: E731
+                2 * (positions[step + 1, k] - positions[step, k] - velocities[step, k] * dts[step]) / dts[step] ** 2)
+            return ((point(i) + point(j)) / 2).tolist()
+
+        single = len(samples) == 1
+        at_min = times[0] if single else times[step_min] + tau_min
+        first = times[0] if single else times[step_first] + tau_first
+        record = self.pairs.get(key)
+        if record is None or gap < record["min_distance_m"]:
+            self.pairs[key] = {"drones": list(key), "first_at_s": float(first) if record is None else record["first_at_s"],
+                               "min_distance_m": gap, "min_at_s": float(at_min),
+                               "where_m": where(step_min, 0.0 if single else tau_min)}
+
+    def report(self) -> dict:
+        """The ``safety`` section of ``summary.json``: figures, and pass/fail per limit (closes
+        the open interval first)."""
+        self.close_interval()
+        limits = self.limits
+        speed, accel, low, high = (self.worst[k] for k in ("speed", "accel", "low", "high"))
+        checks = {"separation": self.min_separation_m >= limits.distance_m and self.non_finite is None}
+        if limits.max_speed_mps is not None:
+            checks["speed"] = speed[0] <= limits.max_speed_mps * (1 + 1e-9)
+        if limits.max_accel_mps2 is not None:
+            checks["acceleration"] = accel[0] <= limits.max_accel_mps2 * (1 + 1e-9)
+        if limits.min_altitude_m is not None:
+            checks["altitude_floor"] = low[0] >= limits.min_altitude_m
+        if limits.max_altitude_m is not None:
+            checks["altitude_ceiling"] = high[0] <= limits.max_altitude_m
+        closest = sorted(self.pairs.values(), key=lambda r: r["min_distance_m"])
+        return {
+            "passed": all(checks.values()),
+            "checks": checks,
+            "limits": {k: v for k, v in vars(limits).items()},
+            "min_separation_m": self.min_separation_m,
+            "min_separation_at_s": self.min_separation_at_s,
+            "closest_pair": list(self.closest_pair),
+            "non_finite_position": self.non_finite,
+            "close_pairs": len(self.pairs),
+            "closest_pairs": closest[:20],
+            "max_speed": {"value_mps": speed[0], "at_s": speed[1], "drone": speed[2]},
+            "max_accel": {"value_mps2": accel[0], "at_s": accel[1], "drone": accel[2]},
+            "min_altitude": {"value_m": low[0], "at_s": low[1], "drone": low[2]},
+            "max_altitude": {"value_m": high[0], "at_s": high[1], "drone": high[2]},
+        }
+
+    def close_pairs(self) -> np.ndarray:
+        self.close_interval()
+        return np.array(sorted(self.pairs), dtype=np.int64).reshape(-1, 2)

@@ -1,0 +1,99 @@
+"""The assignment policy of a simulation: when to solve, warm starts, hysteresis, the slot-change log."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from swarmshape.assignment import Assignment, Objective, assign
+
+__all__ = ["Assigner", "slot_priority", "distance_norm"]
+
+
+def slot_priority(targets) -> np.ndarray:
+    """Slot priorities when followers are fewer than slots: earlier slots in the template first.
+
+    Every built-in template lists the slots nearest the leader first (V and lines by rank along
+    the arm or line, circles inner ring first, grids front row first); a CSV's row order is its
+    priority."""
+    return -np.arange(len(targets), dtype=float)
+
+
+def distance_norm(positions, targets, slot_of, objective) -> float:
+    """The objective of a matching as a length, m: what ``hysteresis_m`` is compared with.
+
+    The assigned drones' straight-line distances ``d_i`` reduced by the norm that each objective
+    minimises: ``sum`` -> ``Σ d_i`` (L1), ``sum_squared`` -> ``sqrt(Σ d_i²)`` (L2),
+    ``bottleneck`` -> ``max d_i`` (L∞). Each is monotone in its objective, so "better by more than
+    ``hysteresis_m`` metres" means the same thing whatever the objective.
+    """
+    has = slot_of >= 0
+    distances = np.linalg.norm(targets[slot_of[has]] - positions[has], axis=1)
+    objective = Objective.parse(objective)
+    if objective is Objective.SUM:
+        return float(distances.sum())
+    if objective is Objective.SUM_SQUARED:
+        return float(np.sqrt(np.dot(distances, distances)))
+    return float(distances.max(initial=0.0))
+
+
+class Assigner:
+    """Keeps every drone's slot (``slot_of``, (N,) with -1 for no slot) across control steps.
+
+    ``key`` identifies the problem (formation name and the ids of the followers): while it stays
+    the same, solves are warm-started (policy ``every_step``) or skipped (``on_change``); when it
+    changes, the next solve is cold. Slot changes of followers present before and after are logged.
+
+    Hysteresis (``config.hysteresis_m``, m): within the same problem a new optimum replaces the
+    held matching only if it shortens :func:`distance_norm` (total, root-sum-square or longest
+    distance, by objective) by more than ``hysteresis_m``.
+    """
+
+    def __init__(self, config, n_drones: int):
+        self.config = config
+        self.previous: Assignment | None = None  # for warm starts
+        self.slot_of = np.full(n_drones, -1, dtype=np.int64)
+        self.key = None
+        self.changes: list[tuple[float, int, int, int]] = []
+        self.solve_seconds: list[float] = []
+
+    def update(self, t, key, followers: np.ndarray, positions, targets) -> np.ndarray:
+        """Slots (len(followers),) of ``followers`` at ``positions`` (K, 3) for ``targets`` (M, 3)."""
+        same_problem = key == self.key
+        if same_problem and self.config.policy == "on_change":
+            return self.slot_of[followers]
+        start = time.perf_counter()
+        priority = slot_priority(targets) if len(positions) < len(targets) else None
+        result = assign(positions, targets, objective=self.config.objective, transform=self.config.transform,
+                        slot_priority=priority, warm_start=self.previous if same_problem else None)
+        self.solve_seconds.append(time.perf_counter() - start)
+        new = result.slot_of
+        if same_problem and self.config.hysteresis_m > 0:
+            held = self.slot_of[followers]
+            gain = (distance_norm(positions, targets, held, result.objective)
+                    - distance_norm(positions, targets, new, result.objective))
+            if gain <= self.config.hysteresis_m:
+                new = held
+        self.previous = result
+        self._set(t, key, followers, new)
+        return new
+
+    def adopt(self, t, key, followers, slot_of):
+        """Take a matching decided elsewhere (a planned safe transition); the next solve is cold."""
+        self.previous = None
+        self._set(t, key, followers, np.asarray(slot_of, dtype=np.int64))
+        self.key = ("adopted",) + tuple(key)
+
+    def _set(self, t, key, followers, new):
+        if self.key is not None:
+            old = self.slot_of[followers]
+            moved = np.nonzero((new != old) & (old >= 0))[0]
+            self.changes.extend((t, int(followers[i]), int(old[i]), int(new[i])) for i in moved)
+        self.slot_of = np.full(self.slot_of.size, -1, dtype=np.int64)
+        self.slot_of[followers] = new
+        self.key = key
+
+    def changes_array(self) -> np.ndarray:
+        return np.array(self.changes, dtype=float).reshape(-1, 4)
+

@@ -1,0 +1,131 @@
+"""Recorders: where a run's histories go, one frame every ``record_period_s``.
+
+:class:`MemoryRecorder` keeps float64 arrays in memory (small runs, the default of
+:func:`~swarmshape.sim.loop.simulate`). :class:`StreamRecorder` writes float32 frames to an
+HDF5 file in chunks as the run goes, so memory does not grow with drones × frames: a
+16,000-drone frame is 0.2 MB per array and at most ``chunk_frames`` of them are held.
+
+Why HDF5 (h5py): one self-describing file per run (every array with its units as attributes),
+chunked and compressed, resizable along time (a run stopped early keeps what it recorded), read
+lazily by frame or by drone from Python, MATLAB, Julia or C — and a dataset slices like a numpy
+array, so the metrics and figures read memory and stream recordings through the same code.
+(zarr would do too, but writes one file per chunk — thousands per run.)
+
+Both recorders hold the same arrays (see :class:`~swarmshape.sim.results.SimResult`): ``time``
+(T,) s; ``position``, ``velocity``, ``accel``, ``thrust``, ``slot_position`` (T, N, 3) m, m/s,
+m/s², N, m (world ENU); ``slot_distance`` (T, N) m, each drone's distance to its slot computed
+from the float64 state before any rounding (NaN: no slot); ``rotor_speed_max`` (T, N) rad/s;
+``slot_of`` (T, N) int, ``alive`` (T, N) bool, ``leader_id`` and ``formation_index`` (T,) int.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["MemoryRecorder", "StreamRecorder", "open_recording", "VECTORS", "PER_DRONE", "PER_FRAME"]
+
+VECTORS = {"position": "m", "velocity": "m/s", "accel": "m/s^2", "thrust": "N", "slot_position": "m"}
+PER_DRONE = {"slot_distance": ("m", np.float64), "rotor_speed_max": ("rad/s", np.float64),
+             "slot_of": ("slot index, -1 none", np.int64), "alive": ("bool", np.bool_)}
+PER_FRAME = {"time": ("s", np.float64), "leader_id": ("drone, -1 none", np.int64),
+             "formation_index": ("index into formation_names", np.int64)}
+
+
+def _frame(t, state: dict) -> dict:
+    """One frame's arrays, with the distance to the slot derived here (float64)."""
+    frame = dict(state)
+    frame["time"] = t
+    frame["slot_distance"] = np.linalg.norm(state["position"] - state["slot_position"], axis=1)
+    return frame
+
+
+class MemoryRecorder:
+    """Preallocated float64 histories in memory, filled frame by frame."""
+
+    def __init__(self, n_frames: int, n_drones: int):
+        self.arrays = {k: np.empty((n_frames, n_drones, 3)) for k in VECTORS}
+        self.arrays.update({k: np.empty((n_frames, n_drones), dtype=d) for k, (_, d) in PER_DRONE.items()})
+        self.arrays.update({k: np.empty(n_frames, dtype=d) for k, (_, d) in PER_FRAME.items()})
+        self.count = 0
+
+    def record(self, t: float, **state):
+        """Store one frame: keyword arrays named as in the module docstring (``time`` is ``t``)."""
+        for key, value in _frame(t, state).items():
+            self.arrays[key][self.count] = value
+        self.count += 1
+
+    def finish(self, attributes: dict | None = None, extras: dict | None = None) -> dict:
+        """The recorded arrays, trimmed to the frames recorded."""
+        return {k: v[: self.count] for k, v in self.arrays.items()}
+
+
+class StreamRecorder:
+    """Frames written to ``path`` (HDF5) as float32 (``slot_distance`` float64, so the metrics
+    equal an in-memory run's), ``chunk_frames`` at a time.
+
+    The file is complete and readable after :meth:`finish` (also after an interrupted run: it
+    then holds the frames up to the stop). ``finish`` returns the datasets opened read-only,
+    which slice like numpy arrays (``position[k]`` is frame k, ``position[:, ids]`` drones ids).
+    """
+
+    def __init__(self, path, n_frames: int, n_drones: int, chunk_frames: int | None = None):
+        import h5py
+
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.n_frames, self.n_drones = n_frames, n_drones
+        self.chunk_frames = chunk_frames or max(1, min(64, (4 << 20) // max(1, 12 * n_drones)))
+        self.file = h5py.File(self.path, "w")
+        self.count = 0
+        self.buffer: list[dict] = []
+        for key, unit in VECTORS.items():
+            self._dataset(key, (n_drones, 3), np.float32, unit)
+        for key, (unit, dtype) in PER_DRONE.items():
+            # distances stay float64: the summary's figures are then those of a run in memory
+            stored = np.float32 if dtype == np.float64 and key != "slot_distance" else dtype
+            self._dataset(key, (n_drones,), stored, unit)
+        for key, (unit, dtype) in PER_FRAME.items():
+            self._dataset(key, (), dtype, unit)
+
+    def _dataset(self, key, shape, dtype, unit):
+        chunks = (self.chunk_frames, *shape)
+        compression = "gzip" if shape else None
+        dataset = self.file.create_dataset(key, shape=(0, *shape), maxshape=(None, *shape), dtype=dtype,
+                                           chunks=chunks, compression=compression, compression_opts=1 if shape else None)
+        dataset.attrs["unit"] = unit
+
+    def record(self, t: float, **state):
+        self.buffer.append({k: np.array(v, copy=True) for k, v in _frame(t, state).items()})
+        if len(self.buffer) >= self.chunk_frames:
+            self._flush()
+
+    def _flush(self):
+        if not self.buffer:
+            return
+        start, stop = self.count, self.count + len(self.buffer)
+        for key, dataset in self.file.items():
+            dataset.resize(stop, axis=0)
+            dataset[start:stop] = np.stack([frame[key] for frame in self.buffer]).astype(dataset.dtype, copy=False)
+        self.count, self.buffer = stop, []
+
+    def finish(self, attributes: dict | None = None, extras: dict | None = None) -> dict:
+        """Write what is buffered, the run's ``attributes`` (str/number/list values) and
+        ``extras`` (whole arrays: slot changes, close pairs, path lengths), close the writer, and
+        return the per-frame datasets of the file opened read-only."""
+        self._flush()
+        for key, value in (attributes or {}).items():
+            self.file.attrs[key] = value
+        for key, value in (extras or {}).items():
+            self.file.create_dataset(f"run/{key}", data=np.asarray(value))
+        self.file.close()
+        return open_recording(self.path)
+
+
+def open_recording(path) -> dict:
+    """The arrays of a stream recording (``trajectories.h5``) as read-only h5py datasets."""
+    import h5py
+
+    handle = h5py.File(Path(path), "r")
+    return {key: handle[key] for key in handle if isinstance(handle[key], h5py.Dataset)}
