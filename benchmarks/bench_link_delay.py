@@ -23,7 +23,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from swarmshape.analysis.metrics import slot_error  # noqa: E402
-from swarmshape.model.scenario import resolve_scenario  # noqa: E402
+from swarmshape.model import resolve_scenario  # noqa: E402
 from swarmshape.sim.loop import simulate  # noqa: E402
 
 DELAYS_S = [0.0, 0.05, 0.1, 0.2, 0.3, 0.5, 1.0]

@@ -26,7 +26,7 @@ import numpy as np
 from scipy.spatial.distance import pdist
 
 from swarmshape.model.formations import circle_formation, grid_formation, lines_formation, sphere_formation
-from swarmshape.model.scenario import scenario_from_dict
+from swarmshape.model import scenario_from_dict
 from swarmshape.sim.loop import simulate
 
 SAFETY_M = 5.0

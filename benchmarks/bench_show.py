@@ -26,7 +26,7 @@ from swarmshape.sim import stages
 from swarmshape.io import write_summary, write_trajectories
 from swarmshape.sim.recorder import StreamRecorder
 from swarmshape.safety.monitor import SafetyMonitor
-from swarmshape.model.scenario import resolve_scenario
+from swarmshape.model import resolve_scenario
 from swarmshape.sim import loop as simulation
 
 SPENT = defaultdict(float)
@@ -47,15 +47,15 @@ def _timed(owner, name, label):
 
 
 def _instrument():
-    for name in ("apply_faults", "sense", "choose_formation", "plan_transition", "reference", "control_law",
-                 "safety_filter"):
+    for name in ("apply_faults", "sense", "choose_formation", "plan_transition", "transition_reference",
+                 "lookahead_slots", "slot_reference", "control_law", "safety_filter"):
         _timed(stages, name, f"stage {name}")
     _timed(SafetyMonitor, "end_interval", "separation check (continuous)")
     _timed(SafetyMonitor, "update", "monitor update (speed, altitude, buffer)")
     _timed(simulation, "step", "integrate")
     _timed(StreamRecorder, "record", "record (HDF5)")
     _timed(simulation.ActuatorLog, "update", "actuators")
-    _timed(simulation.Assigner, "update", "  of which: assignment (warm sparse KM)")
+    _timed(simulation.MatchingPolicy, "update", "matching (warm sparse KM)")
 
 
 def _overrides(drones: int) -> list[str]:

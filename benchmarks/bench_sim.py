@@ -13,7 +13,7 @@ from __future__ import annotations
 import argparse
 import math
 
-from swarmshape.model.scenario import resolve_scenario
+from swarmshape.model import resolve_scenario
 from swarmshape.sim.loop import simulate
 
 

@@ -45,7 +45,7 @@ def _rows(out):
 
 PLAIN = """
 import sys
-from swarmshape.model.scenario import resolve_scenario
+from swarmshape.model import resolve_scenario
 from swarmshape.sim.loop import simulate
 from swarmshape.sweep.rows import warm_up
 warm_up()

@@ -17,7 +17,7 @@ import argparse
 import numpy as np
 
 from swarmshape.analysis.metrics import slot_error
-from swarmshape.model.scenario import resolve_scenario
+from swarmshape.model import resolve_scenario
 from swarmshape.sim.loop import simulate
 
 

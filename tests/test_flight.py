@@ -133,7 +133,7 @@ def test_every_run_drives_the_actuator_chain(tmp_path, capsys):
 
     from swarmshape.sim.actuators import QuadrotorParams
     from swarmshape.cli import main
-    from swarmshape.model.scenario import resolve_scenario
+    from swarmshape.model import resolve_scenario
     from swarmshape.sim.loop import simulate
 
     short = ["duration_s=2.0", "swarm.n_drones=12"]

@@ -11,7 +11,7 @@ from swarmshape.sim.faults import LeaderLink
 from swarmshape.model.formations import circle_formation, lines_formation
 from swarmshape.io import write_summary
 from swarmshape.safety.monitor import PDIST_MAX_DRONES, SafetyLimits, SafetyMonitor
-from swarmshape.model.scenario import resolve_scenario
+from swarmshape.model import resolve_scenario
 from swarmshape.sim.loop import SimulationError, _check_finite, simulate
 from swarmshape.safety.reactive import reactive_separation
 from scipy.spatial.distance import pdist

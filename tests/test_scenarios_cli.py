@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from swarmshape.cli import main
-from swarmshape.model.scenario import ScenarioError, builtin_scenarios, load_scenario, scenario_from_dict
+from swarmshape.model import ScenarioError, builtin_scenarios, load_scenario, scenario_from_dict
 from swarmshape.sim.loop import simulate
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -54,7 +54,7 @@ def test_same_seed_identical_summary_and_trajectories(tmp_path):
 
 def test_cli_end_to_end_writes_contract_with_the_librarys_numbers(tmp_path):
     from swarmshape.io import to_json
-    from swarmshape.model.scenario import resolve_scenario
+    from swarmshape.model import resolve_scenario
 
     out = tmp_path / "run"
     command = [sys.executable, "-m", "swarmshape.cli", "run", "exp1", "--out", str(out), "--quiet"] + \
@@ -212,7 +212,7 @@ def test_assignment_policy_and_hysteresis_control_slot_changes(overrides, expect
 
 
 def test_csv_in_scientific_notation_keeps_its_first_row(tmp_path):
-    from swarmshape.model.scenario import read_points_csv
+    from swarmshape.model import read_points_csv
 
     path = tmp_path / "points.csv"
     np.savetxt(path, np.array([[1.5, -2.0, 3.0], [4.0, 5.0, 6.0]]), delimiter=",")  # "1.500000000000000000e+00,..."

@@ -13,7 +13,7 @@ from swarmshape.cli import main
 from swarmshape.model.formations import torus_formation
 from swarmshape.sim.recorder import StreamRecorder, open_recording
 from swarmshape.safety.monitor import SafetyLimits, SafetyMonitor
-from swarmshape.model.scenario import ScenarioError, resolve_scenario, scenario_from_dict
+from swarmshape.model import ScenarioError, resolve_scenario, scenario_from_dict
 from swarmshape.safety.separation import segment_minimum
 from swarmshape.sim.loop import SimulationError, simulate
 

@@ -12,7 +12,7 @@ import pyarrow.parquet as pq
 import pytest
 
 from swarmshape.cli import main
-from swarmshape.model.scenario import resolve_scenario
+from swarmshape.model import resolve_scenario
 from swarmshape.sim.loop import simulate
 from swarmshape.sweep import execute
 from swarmshape.sweep import SweepError, SweepPlan, execute_serial, parse_grid, parse_seeds, plan_from_file

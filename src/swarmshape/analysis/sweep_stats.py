@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 
-__all__ = ["wilson_interval", "cells", "cell_label", "cell_statistics", "numeric_keys"]
+__all__ = ["wilson_interval", "cells", "cell_label", "cell_statistics", "numeric_keys", "param_keys"]
 
 
 def wilson_interval(successes: int, trials: int, z: float = 1.959964) -> tuple[float, float]:

@@ -26,6 +26,8 @@ def add_parsers(sub) -> None:
     imported.add_argument("--out", type=Path, required=True, help="x,y,z CSV for a shape = \"csv\" formation")
     imported.add_argument("--at", type=float, default=None, help="time in the show, s (default: each drone's first row)")
     imported.add_argument("--centre", action="store_true", help="move the points' centroid to the origin")
+    export.set_defaults(handler=run_export)
+    imported.set_defaults(handler=run_import)
 
 
 def _fail(command: str, message: str) -> int:
@@ -34,7 +36,7 @@ def _fail(command: str, message: str) -> int:
 
 
 def run_export(args) -> int:
-    from swarmshape.io.runs import RunReadError, load_run
+    from swarmshape.io import RunReadError, load_run
 
     try:
         origin = [float(v) for v in args.origin.split(",")]
@@ -51,7 +53,7 @@ def run_export(args) -> int:
     except RunReadError as error:
         return _fail("export", str(error))
     if args.format == "skybrush":
-        from swarmshape.shows.skybrush import export_skybrush
+        from swarmshape.shows import export_skybrush
 
         path = export_skybrush(run, args.out)
         print(f"wrote {path}: {run.n_drones} drones x {run.n_frames} samples (Skybrush CSV, Time_msec,X,Y,Z,R,G,B)")
@@ -77,7 +79,7 @@ def _crazyswarm2(run, args, origin) -> int:
 
     from swarmshape.shows.crazyflie import CRAZYFLIE_MAX_PIECES, HEADER, fit_poly7, room_transform
     from swarmshape.io import write_atomic
-    from swarmshape.viz.viewer import quantisation
+    from swarmshape.viz import quantisation
 
     low, step = quantisation(run)
     reference, origin = room_transform(low, low + 65534 * step, args.scale, origin)
@@ -106,7 +108,7 @@ def _crazyswarm2(run, args, origin) -> int:
 
 
 def run_import(args) -> int:
-    from swarmshape.shows.skybrush import SkybrushFormatError, skybrush_keyframe, write_points_csv
+    from swarmshape.shows import SkybrushFormatError, skybrush_keyframe, write_points_csv
 
     try:
         points = skybrush_keyframe(args.show, args.at)

@@ -21,13 +21,15 @@ def add_parsers(sub) -> None:
     plan.add_argument("--max-velocity-z-up", type=float, default=None, help="m/s, upwards (default: as down)")
     plan.add_argument("--max-accel", type=float, default=4.0, help="m/s^2 (default 4)")
     plan.add_argument("--out", type=Path, default=None, help="write the plan as JSON here (default: stdout)")
+    serve.set_defaults(handler=run_serve)
+    plan.set_defaults(handler=run_plan_transition)
 
 
 def run_serve(args) -> int:
     if not 0 < args.port < 65536:
         print(f"swarmshape: serve: --port: must be 1-65535, got {args.port}", file=sys.stderr)
         return 2
-    from swarmshape.serve.app import run_server
+    from swarmshape.serve import run_server
 
     print(f"swarmshape serve: http://{args.host}:{args.port}/ (Skybrush Studio: set the server URL to this)")
     try:
@@ -41,8 +43,8 @@ def run_serve(args) -> int:
 
 
 def run_plan_transition(args) -> int:
-    from swarmshape.shows.planning import plan_transition
-    from swarmshape.model.scenario import ScenarioError, read_points_csv
+    from swarmshape.shows import plan_transition
+    from swarmshape.model import ScenarioError, read_points_csv
 
     try:
         source = read_points_csv(str(args.source), "source")

@@ -25,22 +25,24 @@ def add_parsers(sub) -> None:
     sweep.add_argument("--quiet", action="store_true", help="no progress bar")
     report = sub.add_parser("sweep-report", help="figures and report.md from a sweep folder")
     report.add_argument("out", type=Path)
+    sweep.set_defaults(handler=run_sweep)
+    report.set_defaults(handler=run_report)
 
 
 def _is_sweep_file(text: str) -> bool:
-    from swarmshape.model.scenario import tomllib
+    from swarmshape.model import TOMLDecodeError, parse_toml
 
     path = Path(text)
     if path.suffix != ".toml" or not path.is_file():
         return False
     try:
-        return "scenario" in tomllib.loads(path.read_text(encoding="utf-8"))
-    except (OSError, tomllib.TOMLDecodeError):
+        return "scenario" in parse_toml(path.read_text(encoding="utf-8"))
+    except (OSError, TOMLDecodeError):
         return False
 
 
 def _plan(args):
-    from swarmshape.sweep.plan import SweepPlan, parse_grid, parse_seeds, plan_from_file
+    from swarmshape.sweep import SweepPlan, parse_grid, parse_seeds, plan_from_file
 
     if _is_sweep_file(args.scenario):
         plan = plan_from_file(args.scenario)
@@ -53,7 +55,7 @@ def _plan(args):
 
 
 def run_sweep(args) -> int:
-    from swarmshape.sweep.plan import SweepError
+    from swarmshape.sweep import SweepError
 
     if args.workers is not None and args.workers < 1:
         print("swarmshape: sweep: --workers: must be >= 1", file=sys.stderr)
@@ -65,7 +67,7 @@ def run_sweep(args) -> int:
         for problem in error.problems:
             print(f"swarmshape: sweep: {problem}", file=sys.stderr)
         return 2
-    from swarmshape.sweep.execute import execute
+    from swarmshape.sweep import execute
 
     runs = plan.runs()
     cells = len(list(plan.cells()))
@@ -88,7 +90,7 @@ def run_sweep(args) -> int:
 
 
 def run_report(args) -> int:
-    from swarmshape.sweep.report import write_report
+    from swarmshape.sweep import write_report
 
     try:
         written = write_report(args.out)

@@ -59,7 +59,7 @@ def load_run(run_dir) -> RunFiles:
     h5, npz = run_dir / "trajectories.h5", run_dir / "trajectories.npz"
     try:
         if h5.exists():
-            from swarmshape.sim.recorder import open_recording
+            from swarmshape.sim import open_recording
 
             arrays = open_recording(h5)
             names = [str(n) for n in arrays["position"].file.attrs.get("formation_names", [])]

@@ -70,7 +70,7 @@ def write_parquet_table(result, path: Path) -> Path:
     import pyarrow as pa
     import pyarrow.parquet as pq
 
-    from swarmshape.analysis.metrics import frame_blocks
+    from swarmshape.analysis import frame_blocks
 
     n_frames, n_drones = result.slot_of.shape
     schema = pa.schema([("time_s", pa.float64()), ("drone", pa.int32())]

@@ -17,13 +17,17 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from swarmshape.model.points import read_points_csv
+
 __all__ = [
+    "make_formation",
     "Formation",
     "v_formation",
     "circle_formation",
     "lines_formation",
     "grid_formation",
     "sphere_formation",
+    "torus_formation",
     "custom_formation",
     "yaw_rotation",
     "heading_yaw",
@@ -233,3 +237,37 @@ def slot_positions(formation: Formation, leader_position, leader_velocity, looka
     """
     projected = np.asarray(leader_position) + np.asarray(leader_velocity) * lookahead_s
     return projected[None, :] + formation.offsets @ yaw_rotation(yaw_rad).T
+
+
+def make_formation(config, n_slots: int, name: str = "formation") -> "Formation":
+    """Build the :class:`~swarmshape.model.formations.Formation` a config describes, with ``n_slots`` slots.
+
+    A ``csv`` formation reads its offsets (m, formation frame; columns x, y, z; ``#`` comments and
+    one header line allowed) and keeps all of them whatever ``n_slots`` is: with more slots than
+    followers the first rows are filled first, with fewer the extra followers are spares (no slot;
+    the simulation parks them above the formation, and they take a slot when a drone is lost).
+    """
+    formation = _template(config, n_slots, name)
+    if not config.centre and not any(config.offset_m):
+        return formation
+    offsets = formation.offsets - (formation.offsets.mean(axis=0) if config.centre else 0.0) + config.offset_m
+    return custom_formation(offsets, name=formation.name)
+
+
+def _template(config, n_slots: int, name: str) -> "Formation":
+    if config.shape == "v":
+        return v_formation(n_slots, angle_deg=config.angle_deg, layers=config.layers,
+                             layer_spacing_m=config.layer_spacing_m, spacing_m=config.spacing_m)
+    if config.shape == "circle":
+        return circle_formation(n_slots, layers=config.layers, layer_spacing_m=config.layer_spacing_m,
+                                  radius_m=config.radius_m, radius_step_m=config.radius_step_m)
+    if config.shape == "lines":
+        return lines_formation(n_slots, lines=config.lines, line_spacing_m=config.line_spacing_m,
+                                 spacing_m=config.spacing_m)
+    if config.shape == "grid":
+        return grid_formation(n_slots, columns=config.columns, spacing_m=config.spacing_m)
+    if config.shape == "sphere":
+        return sphere_formation(n_slots, radius_m=config.radius_m)
+    if config.shape == "torus":
+        return torus_formation(n_slots, radius_m=config.radius_m, tube_radius_m=config.tube_radius_m)
+    return custom_formation(read_points_csv(config.path, f"formations.{name}.path"), name=name)

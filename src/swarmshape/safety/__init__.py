@@ -1,1 +1,16 @@
-"""TODO"""
+"""The safety layer: the monitor and its continuous separation check, CAPT transitions with their
+proof, the reactive separation layer, and the pre-flight report's text.
+
+Core package: no printing, no plotting, no files.
+"""
+
+from swarmshape.safety.capt import (PARKING_SPACING, SafeTransition, leader_clearance, parking_offsets,
+                                    plan_safe_transition)
+from swarmshape.safety.monitor import SafetyLimits, SafetyMonitor
+from swarmshape.safety.reactive import reactive_separation
+from swarmshape.safety.report import format_safety
+from swarmshape.safety.separation import excursion_bound, interval_closest
+
+__all__ = ["PARKING_SPACING", "SafeTransition", "leader_clearance", "parking_offsets", "plan_safe_transition",
+           "SafetyLimits", "SafetyMonitor", "reactive_separation", "format_safety", "excursion_bound",
+           "interval_closest"]

@@ -49,7 +49,7 @@ from scipy.spatial import cKDTree
 
 from swarmshape.assignment import assign
 
-__all__ = ["SafeTransition", "plan_safe_transition", "parking_offsets", "leader_clearance", "ACCEL_SHARE"]
+__all__ = ["SafeTransition", "plan_safe_transition", "parking_offsets", "leader_clearance", "ACCEL_SHARE", "PARKING_SPACING"]
 
 ACCEL_SHARE = 0.5
 SPEED_SHARE = 0.8

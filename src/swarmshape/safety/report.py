@@ -1,12 +1,8 @@
-"""``swarmshape check OUT/``: the safety report of a finished run, read from its summary.json."""
+"""The text of a finished run's safety report (``swarmshape check``), from its summary."""
 
 from __future__ import annotations
 
-import json
-import sys
-from pathlib import Path
-
-__all__ = ["check_report", "format_safety"]
+__all__ = ["format_safety"]
 
 
 def _fmt(value, unit, digits=2):
@@ -59,15 +55,3 @@ def format_safety(summary: dict) -> str:
         what = f"lost {fault['lost']}" if fault["lost"] else f"drone {fault['new_leader']} promoted to leader"
         lines.append(f"fault at {fault['at_s']:.2f} s: {what}; recovered after {_fmt(fault['recovery_s'], 's')}")
     return "\n".join(lines)
-
-
-def check_report(out_dir: Path) -> int:
-    path = Path(out_dir) / "summary.json"
-    try:
-        summary = json.loads(path.read_text())
-        report = format_safety(summary)
-    except (OSError, ValueError, KeyError) as error:
-        print(f"swarmshape: check: {path}: not a readable run summary ({error})", file=sys.stderr)
-        return 2
-    print(report)
-    return 0 if summary["safety"]["passed"] else 1

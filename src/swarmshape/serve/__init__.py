@@ -1,1 +1,5 @@
-"""TODO"""
+"""``swarmshape serve``: Skybrush Studio for Blender's planning server API over :mod:`swarmshape.shows`."""
+
+from swarmshape.serve.app import API_VERSION, MAX_BODY_BYTES, MAX_POINTS, create_app, run_server
+
+__all__ = ["API_VERSION", "MAX_BODY_BYTES", "MAX_POINTS", "create_app", "run_server"]

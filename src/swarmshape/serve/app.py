@@ -124,7 +124,7 @@ def create_app():
     from starlette.responses import JSONResponse
     from starlette.routing import Route
 
-    from swarmshape.shows.planning import match_points, plan_transition
+    from swarmshape.shows import match_points, plan_transition
 
     async def version(request):
         major, minor, patch = (int(p) for p in API_VERSION.split("."))

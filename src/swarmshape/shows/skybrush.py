@@ -22,9 +22,10 @@ from pathlib import Path
 import numpy as np
 
 from swarmshape.io import write_atomic
-from swarmshape.io.runs import RunFiles
+from swarmshape.io import RunFiles
 
-__all__ = ["SKYBRUSH_HEADER", "export_skybrush", "read_skybrush", "skybrush_keyframe", "SkybrushFormatError"]
+__all__ = ["SKYBRUSH_HEADER", "export_skybrush", "read_skybrush", "skybrush_keyframe", "SkybrushFormatError",
+           "write_points_csv"]
 
 SKYBRUSH_HEADER = "Time_msec,X,Y,Z,R,G,B"
 ROLE_COLOURS = {"leader": (255, 140, 0), "follower": (255, 255, 255)}

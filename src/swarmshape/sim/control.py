@@ -24,21 +24,15 @@ forward, so a follower at its slot needs no error to keep up.
 
 from __future__ import annotations
 
-import enum
 from dataclasses import dataclass
 
 import numpy as np
 
 from swarmshape.sim.dynamics import validate_state
 
-__all__ = ["ControlLaw", "VehicleParams", "BrakingGains", "paper_law", "braking_law", "cap_norm"]
+__all__ = ["VehicleParams", "BrakingGains", "paper_law", "braking_law", "cap_norm"]
 
 _EPSILON = 1e-9
-
-
-class ControlLaw(enum.Enum):
-    PAPER = "paper"
-    BRAKING = "braking"
 
 
 @dataclass(frozen=True)

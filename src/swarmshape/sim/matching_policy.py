@@ -8,7 +8,7 @@ import numpy as np
 
 from swarmshape.assignment import Assignment, Objective, assign
 
-__all__ = ["Assigner", "slot_priority", "distance_norm"]
+__all__ = ["MatchingPolicy", "slot_priority", "distance_norm"]
 
 
 def slot_priority(targets) -> np.ndarray:
@@ -38,7 +38,7 @@ def distance_norm(positions, targets, slot_of, objective) -> float:
     return float(distances.max(initial=0.0))
 
 
-class Assigner:
+class MatchingPolicy:
     """Keeps every drone's slot (``slot_of``, (N,) with -1 for no slot) across control steps.
 
     ``key`` identifies the problem (formation name and the ids of the followers): while it stays

@@ -24,7 +24,8 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["MemoryRecorder", "StreamRecorder", "open_recording", "VECTORS", "PER_DRONE", "PER_FRAME"]
+__all__ = ["MemoryRecorder", "StreamRecorder", "open_recording", "choose_recorder", "streams_by_default", "VECTORS",
+           "PER_DRONE", "PER_FRAME", "STREAM_MIN_DRONES", "STREAM_MIN_BYTES", "RECORD_CHOICES"]
 
 VECTORS = {"position": "m", "velocity": "m/s", "accel": "m/s^2", "thrust": "N", "slot_position": "m"}
 PER_DRONE = {"slot_distance": ("m", np.float64), "rotor_speed_max": ("rad/s", np.float64),
@@ -129,3 +130,31 @@ def open_recording(path) -> dict:
 
     handle = h5py.File(Path(path), "r")
     return {key: handle[key] for key in handle if isinstance(handle[key], h5py.Dataset)}
+
+
+STREAM_MIN_DRONES = 2000
+STREAM_MIN_BYTES = 256 << 20
+MEMORY_BYTES_PER_DRONE_FRAME = 152  # the in-memory arrays: 5 vectors and 4 per-drone values, 8 bytes each
+RECORD_CHOICES = ("auto", "memory", "stream")
+
+
+def streams_by_default(scenario) -> bool:
+    """The ``record = "auto"`` rule: stream from ``STREAM_MIN_DRONES`` drones, or when the
+    in-memory history (152 bytes per drone and frame) would pass ``STREAM_MIN_BYTES``."""
+    frames = int(round(scenario.duration_s / scenario.record_period_s)) + 1
+    drones = scenario.swarm.n_drones
+    return drones >= STREAM_MIN_DRONES or MEMORY_BYTES_PER_DRONE_FRAME * frames * drones > STREAM_MIN_BYTES
+
+
+def choose_recorder(scenario, record: str = "auto", recording_path=None):
+    """The recorder factory ``(n_frames, n_drones) -> recorder`` for ``record`` (see
+    :func:`~swarmshape.sim.simulate`): :class:`StreamRecorder` on ``recording_path`` when streaming,
+    else :class:`MemoryRecorder`. ``"auto"`` without a path keeps the run in memory."""
+    if record not in RECORD_CHOICES:
+        raise ValueError(f"record: must be one of {', '.join(RECORD_CHOICES)}, got {record!r}")
+    if record == "stream" and recording_path is None:
+        raise ValueError("recording_path: record='stream' needs the HDF5 file to stream to")
+    stream = record == "stream" or (record == "auto" and recording_path is not None and streams_by_default(scenario))
+    if not stream:
+        return MemoryRecorder
+    return lambda n_frames, n_drones: StreamRecorder(recording_path, n_frames, n_drones)

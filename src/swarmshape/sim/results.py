@@ -6,8 +6,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from swarmshape.model.leader import LeaderPlan
-from swarmshape.model.scenario import Scenario
+from swarmshape.model import LeaderPlan
+from swarmshape.model import Scenario
 
 __all__ = ["SimResult", "SimulationError"]
 
@@ -84,7 +84,7 @@ class SimResult:
 
     def summary(self) -> dict:
         """The summary contract (what ``summary.json`` holds); see :func:`swarmshape.analysis.metrics.summarize`."""
-        from swarmshape.analysis.metrics import summarize
+        from swarmshape.analysis import summarize
 
         return summarize(self)
 

@@ -1,33 +1,63 @@
-"""The control step as a pipeline of stages, each a function with explicit inputs and outputs.
+"""The stages of one control step, each a function of what it reads returning what it writes.
 
-One control step of :func:`swarmshape.sim.loop.simulate` is::
+One control step of :func:`swarmshape.sim.simulate` is (``sim/loop.py`` calls them in this order
+and is the only place that stores their outputs)::
 
-    faults -> sense -> formation -> transition plan -> reference (transition or assigned slot)
-           -> control law -> safety filter
+    apply_faults -> (link) -> sense -> choose_formation -> plan_transition
+                 -> match (the matching policy) -> reference -> control_law -> safety_filter
 
-then the loop integrates, checks separation over the interval and records. Faults come before
-sensing because a lost leader sends nothing. Every stage works on ``(K, 3)`` arrays and costs at
-most O(N log N) per step (k-d trees for neighbours; the assignment is the sparse certified solver
-from 1,000 drones, warm-started). The stages read the run's state (:class:`~swarmshape.sim.loop._Run`)
-and return their outputs as small frozen records; only the stages that own a piece of state
-(faults: who flies and leads; the assigner: who holds which slot; the transition plan) change it.
+Faults come before sensing because a lost leader sends nothing. Every stage works on ``(K, 3)``
+arrays and costs at most O(N log N) per step (k-d trees for neighbours; the assignment is the
+sparse certified solver from 1,000 drones, warm-started). Their outputs are small frozen records:
+:class:`Fleet`, :class:`Faults`, :class:`Sensed`, :class:`Targets`, :class:`Reference`.
 """
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
 
+from swarmshape.model import slot_positions, yaw_rotation
+from swarmshape.safety import plan_safe_transition, reactive_separation
 from swarmshape.sim.control import braking_law, paper_law
 from swarmshape.sim.faults import promote_follower, random_losses
-from swarmshape.model.formations import heading_yaw, slot_positions, yaw_rotation
-from swarmshape.safety.reactive import reactive_separation
-from swarmshape.safety.capt import plan_safe_transition
+from swarmshape.sim.setup import Setup, formation_yaw
 
-__all__ = ["formation_yaw", "Sensed", "Targets", "Reference", "apply_faults", "sense", "choose_formation", "plan_transition",
-           "reference", "control_law", "safety_filter"]
+__all__ = ["Fleet", "Faults", "Sensed", "Targets", "Reference", "apply_faults", "leader_truth", "sense",
+           "choose_formation", "plan_transition", "lookahead_slots", "transition_reference", "slot_reference",
+           "control_law", "still_guarded", "safety_filter"]
+
+_TIME_SLACK_S = 1e-9  # an event scheduled at t happens at the control step at t despite rounding
+
+
+@dataclass(frozen=True, eq=False)
+class Fleet:
+    """Who flies and who leads: ``alive`` (N,) bool; ``leader`` the leading drone (-1: none);
+    ``leader_kinematic`` whether it flies the plan exactly (drone 0 before any failover);
+    ``lost_leader`` ``(t_s, position (3,) m)`` of a lost leader awaiting promotion, else None."""
+
+    alive: np.ndarray
+    leader: int = 0
+    leader_kinematic: bool = True
+    lost_leader: tuple | None = None
+
+    def followers(self) -> np.ndarray:
+        """(K,) swarm ids of the flying drones other than the leader."""
+        mask = self.alive.copy()
+        if self.leader >= 0:
+            mask[self.leader] = False
+        return np.nonzero(mask)[0]
+
+
+@dataclass(frozen=True, eq=False)
+class Faults:
+    """The faults stage's output: the new ``fleet``, how many scheduled losses are now past
+    (``losses_done``) and the fault ``records`` of this step (dicts, as in ``summary.json``)."""
+
+    fleet: Fleet
+    losses_done: int
+    records: tuple
 
 
 @dataclass(frozen=True, eq=False)
@@ -46,11 +76,13 @@ class Sensed:
 @dataclass(frozen=True, eq=False)
 class Targets:
     """The active formation: its name, the problem key (formation, leader, followers), the
-    formation (slots and parking places), the yaw of its frame (rad) and that rotation (3, 3)."""
+    formation (slots, then parking places from ``n_slots`` on), the yaw of its frame (rad) and
+    that rotation (3, 3)."""
 
     name: str
     key: tuple
     formation: object
+    n_slots: int
     yaw: float
     rotation: np.ndarray
 
@@ -68,152 +100,152 @@ class Reference:
     paper_goal: np.ndarray | None = None
 
 
-def formation_yaw(scenario, formation_name, v_leader, previous_yaw) -> float:
-    """Yaw (rad) of a formation's frame: fixed in the world frame, else the leader's heading."""
-    config = scenario.formations[formation_name]
-    if config.frame == "world":
-        return math.radians(config.yaw_deg)
-    return heading_yaw(v_leader, previous_yaw)
-
-
-def apply_faults(run, t):
-    """Faults stage: scheduled and random losses, a lost leader, and promotion after the delay.
-    Changes ``run.alive``, ``run.leader``, ``run.faults``."""
-    lost = []
-    while run.pending_losses and run.pending_losses[0].at_s <= t + 1e-9:
-        lost += [i for i in run.pending_losses.pop(0).lose if run.alive[i]]
-    lost += random_losses(run.s.faults.loss_rate_per_s, run.s.control_period_s,
-                          np.nonzero(run.alive)[0], run.loss_rng).tolist()
+def apply_faults(fleet: Fleet, setup: Setup, losses_done: int, t: float, position: np.ndarray,
+                 rng: np.random.Generator) -> Faults:
+    """Faults stage: scheduled losses due by ``t`` (``setup.losses[losses_done:]``), random losses
+    (``rng``), a lost leader, and the promotion of the follower closest to the lost leader's last
+    position after ``faults.failover_delay_s``. ``position`` (N, 3) m, world."""
+    config = setup.scenario.faults
+    lost, done = [], losses_done
+    while done < len(setup.losses) and setup.losses[done].at_s <= t + _TIME_SLACK_S:
+        lost += [i for i in setup.losses[done].lose if fleet.alive[i]]
+        done += 1
+    lost += random_losses(config.loss_rate_per_s, setup.scenario.control_period_s, np.nonzero(fleet.alive)[0],
+                          rng).tolist()
     lost = sorted(set(lost))
+    alive, leader, kinematic, lost_leader, records = fleet.alive, fleet.leader, fleet.leader_kinematic, \
+        fleet.lost_leader, []
     if lost:
-        run.alive[lost] = False
-        leader_lost = run.leader in lost
-        run.faults.append({"at_s": t, "lost": lost, "leader_lost": bool(leader_lost), "new_leader": None})
+        alive = alive.copy()
+        alive[lost] = False
+        leader_lost = leader in lost
+        records.append({"at_s": t, "lost": lost, "leader_lost": bool(leader_lost), "new_leader": None})
         if leader_lost:
-            run.lost_leader_at = (t, run.state.position[run.leader].copy())
-            run.leader, run.leader_kinematic = -1, False
-    if run.leader < 0 and run.lost_leader_at is not None:
-        since, last_position = run.lost_leader_at
-        followers = run.followers()
-        if t >= since + run.s.faults.failover_delay_s - 1e-9 and followers.size:
-            run.leader = promote_follower(run.state.position, followers, last_position)
-            run.lost_leader_at = None
-            run.faults.append({"at_s": t, "lost": [], "leader_lost": False, "new_leader": run.leader,
-                               "time_without_leader_s": t - since})
+            lost_leader, leader, kinematic = (t, position[leader].copy()), -1, False
+    fleet = Fleet(alive, leader, kinematic, lost_leader)
+    if leader < 0 and lost_leader is not None:
+        since, last_position = lost_leader
+        followers = fleet.followers()
+        if t >= since + config.failover_delay_s - _TIME_SLACK_S and followers.size:
+            fleet = Fleet(alive, promote_follower(position, followers, last_position), kinematic, None)
+            records.append({"at_s": t, "lost": [], "leader_lost": False, "new_leader": fleet.leader,
+                            "time_without_leader_s": t - since})
+    return Faults(fleet, done, tuple(records))
 
 
-def sense(run, t) -> Sensed:
-    """Sense stage: the leader's true state goes over the link; followers read their estimate
-    and measure themselves (position noise from the link's generator)."""
-    truth = run.leader_truth(t)
-    if truth is not None:
-        run.link.send(t, *truth)
-    p_leader, v_leader, a_leader, _ = run.link.estimate(t)
-    followers = run.followers()
-    return Sensed(p_leader, v_leader, a_leader, followers, *_measure(run, followers))
+def leader_truth(fleet: Fleet, setup: Setup, t: float, position, velocity, accel):
+    """The leader's true position, velocity, acceleration (m, m/s, m/s², world): the plan while
+    it flies the plan, else the promoted drone's state; None while leaderless."""
+    if fleet.leader < 0:
+        return None
+    if fleet.leader_kinematic:
+        return setup.plan.state(t)
+    i = fleet.leader
+    return position[i], velocity[i], accel[i]
 
 
-def _measure(run, followers):
-    measured = run.state.position[followers]
-    noise = run.s.link.position_noise_m
-    if noise > 0:
-        measured = measured + noise * run.link_rng.standard_normal(measured.shape)
-    return measured, run.state.velocity[followers]
+def sense(estimate, followers: np.ndarray, position, velocity, noise_m: float, rng: np.random.Generator) -> Sensed:
+    """Sense stage: the followers' estimate of the leader (``LeaderLink.estimate``: p, v, a, age)
+    and their own positions (N, 3) measured with Gaussian noise of ``noise_m`` m from ``rng``."""
+    p_leader, v_leader, a_leader, _ = estimate
+    measured = position[followers]
+    if noise_m > 0:
+        measured = measured + noise_m * rng.standard_normal(measured.shape)
+    return Sensed(p_leader, v_leader, a_leader, followers, measured, velocity[followers])
 
 
-def choose_formation(run, t, sensed: Sensed) -> Targets:
+def choose_formation(setup: Setup, t: float, sensed: Sensed, leader: int, previous_yaw: float) -> Targets:
     """Formation stage: the formation of the latest event, sized for the followers (parking
-    places for spares), and the yaw of its frame. A new key starts a phase."""
-    s = run.s
+    places for spares), and the yaw of its frame."""
+    s = setup.scenario
     name = s.formation
-    for event in run.events:
-        if event.at_s <= t + 1e-9:
+    for event in setup.events:
+        if event.at_s <= t + _TIME_SLACK_S:
             name = event.formation
-    key = (name, run.leader, tuple(sensed.followers.tolist()))
-    if key != run.phase_key:
-        run.phases.append((name, t))
-    run.phase_key = key
+    key = (name, leader, tuple(sensed.followers.tolist()))
     count = s.n_followers if s.faults.on_loss == "priority" else sensed.followers.size
-    formation = run.formation(name, count, sensed.followers.size)
-    yaw = formation_yaw(s, name, sensed.v_leader, run.yaw)
-    return Targets(name, key, formation, yaw, yaw_rotation(yaw))
+    formation, n_slots = setup.formation(name, count, sensed.followers.size)
+    yaw = formation_yaw(s, name, sensed.v_leader, previous_yaw)
+    return Targets(name, key, formation, n_slots, yaw, yaw_rotation(yaw))
 
 
-def plan_transition(run, t, sensed: Sensed, targets: Targets):
-    """Transition stage (safe mode): every new problem — a formation change, a loss, a failover —
-    gets a CAPT plan from the measured positions; its slots are adopted at once."""
-    s = run.s
-    if s.assignment.transition != "safe" or targets.key == run.transition_key:
-        return
-    run.transition_key = targets.key
+def plan_transition(setup: Setup, t: float, sensed: Sensed, targets: Targets):
+    """Transition stage (safe mode): a CAPT plan (:class:`~swarmshape.safety.SafeTransition`) from
+    the measured positions to the formation, in the formation's frame."""
+    s = setup.scenario
     offsets = (sensed.measured - sensed.p_leader) @ targets.rotation
     room = s.vehicle.max_speed_mps - float(np.linalg.norm(sensed.v_leader))
-    run.transition = plan_safe_transition(t, offsets, targets.formation.offsets, s.safety_distance_m,
-                                          s.vehicle.max_accel_mps2, room)
-    run.transitions.append(run.transition.report())
-    run.assigner.adopt(t, targets.key, sensed.followers, run.transition.slot_of)
-    run.guarded = not run.transition.precondition_holds
+    return plan_safe_transition(t, offsets, targets.formation.offsets, s.safety_distance_m, s.vehicle.max_accel_mps2,
+                                room)
 
 
-def reference(run, t, sensed: Sensed, targets: Targets) -> Reference:
-    """Reference stage: on a transition, its CAPT reference; otherwise the assignment stage
-    (Kuhn–Munkres on the look-ahead slots, :class:`~swarmshape.sim.matching_policy.Assigner`) and the slot."""
+def lookahead_slots(targets: Targets, sensed: Sensed, lookahead_s: float) -> np.ndarray:
+    """(M, 3) slots around the leader's projected position ``p_L + v_L·Δt`` (the paper's Step 1)."""
+    return slot_positions(targets.formation, sensed.p_leader, sensed.v_leader, lookahead_s, targets.yaw)
+
+
+def transition_reference(transition, t: float, sensed: Sensed, targets: Targets) -> Reference:
+    """Reference stage during a transition: its CAPT reference, rotated into the world frame."""
     p_leader, rotation = sensed.p_leader, targets.rotation
-    if run.transition is not None and not run.transition.done(t):
-        offsets, d_offsets, dd_offsets = run.transition.reference(t)
-        return Reference(p_leader + offsets @ rotation.T, sensed.v_leader + d_offsets @ rotation.T,
-                         sensed.a_leader + dd_offsets @ rotation.T,
-                         p_leader + run.transition.goal_offsets @ rotation.T)
-    run.transition = None
-    lookahead = run.s.assignment.lookahead_s
-    ahead = slot_positions(targets.formation, p_leader, sensed.v_leader, lookahead, targets.yaw)
-    slot_of = run.assigner.update(t, targets.key, sensed.followers, sensed.measured, ahead)
+    offsets, d_offsets, dd_offsets = transition.reference(t)
+    return Reference(p_leader + offsets @ rotation.T, sensed.v_leader + d_offsets @ rotation.T,
+                     sensed.a_leader + dd_offsets @ rotation.T, p_leader + transition.goal_offsets @ rotation.T)
+
+
+def slot_reference(targets: Targets, sensed: Sensed, slot_of: np.ndarray, ahead: np.ndarray, lookahead_s: float,
+                   paper_law_goal: bool) -> Reference:
+    """Reference stage between transitions: each follower's assigned slot ``slot_of`` (K,) now (a
+    follower without one holds its place); with ``paper_law_goal`` also the paper law's goal, the
+    slot at ``t + Δt`` in ``ahead`` (M, 3)."""
     has_slot = slot_of >= 0
-    here = slot_positions(targets.formation, p_leader, sensed.v_leader, 0.0, targets.yaw)
+    here = slot_positions(targets.formation, sensed.p_leader, sensed.v_leader, 0.0, targets.yaw)
     slot_now = np.where(has_slot[:, None], here[np.maximum(slot_of, 0)], np.nan)
     goal = np.where(has_slot[:, None], slot_now, sensed.measured)
     paper_goal = None
-    if run.s.control.law == "paper":
-        paper_goal = np.where(has_slot[:, None], ahead[np.maximum(slot_of, 0)], sensed.measured + sensed.v_leader * lookahead)
+    if paper_law_goal:
+        paper_goal = np.where(has_slot[:, None], ahead[np.maximum(slot_of, 0)],
+                              sensed.measured + sensed.v_leader * lookahead_s)
     velocity = np.broadcast_to(sensed.v_leader, goal.shape)
     return Reference(goal, velocity, np.broadcast_to(sensed.a_leader, goal.shape), slot_now, paper_goal)
 
 
-def control_law(run, t, sensed: Sensed, ref: Reference) -> np.ndarray:
+def control_law(setup: Setup, t: float, fleet: Fleet, sensed: Sensed, ref: Reference, position, velocity) -> np.ndarray:
     """Control stage: (N, 3) commanded accelerations, m/s², world — the followers' law towards the
     reference (the paper's law only between transitions), a promoted leader on the plan."""
-    accel = np.zeros((run.n, 3))
+    accel = np.zeros((fleet.alive.size, 3))
     followers = sensed.followers
     if ref.paper_goal is not None:
-        accel[followers] = paper_law(sensed.measured, sensed.velocity, ref.paper_goal, run.s.assignment.lookahead_s,
-                                     run.vehicle, check=False)
-    elif run.transition is not None:
-        accel[followers] = braking_law(sensed.measured, sensed.velocity, ref.goal, ref.goal_velocity, ref.goal_accel,
-                                       run.vehicle, run.gains, check=False)
+        accel[followers] = paper_law(sensed.measured, sensed.velocity, ref.paper_goal,
+                                     setup.scenario.assignment.lookahead_s, setup.vehicle, check=False)
     else:
-        accel[followers] = braking_law(sensed.measured, sensed.velocity, ref.goal, sensed.v_leader, sensed.a_leader,
-                                       run.vehicle, run.gains, check=False)
-    if run.leader >= 0 and not run.leader_kinematic:  # a promoted leader flies the plan
-        plan = run.plan.state(t)
-        i = [run.leader]
-        accel[i] = braking_law(run.state.position[i], run.state.velocity[i], plan[0][None], plan[1], plan[2],
-                               run.vehicle, run.gains, check=False)
+        accel[followers] = braking_law(sensed.measured, sensed.velocity, ref.goal, ref.goal_velocity, ref.goal_accel,
+                                       setup.vehicle, setup.gains, check=False)
+    if fleet.leader >= 0 and not fleet.leader_kinematic:  # a promoted leader flies the plan
+        plan = setup.plan.state(t)
+        i = [fleet.leader]
+        accel[i] = braking_law(position[i], velocity[i], plan[0][None], plan[1], plan[2], setup.vehicle, setup.gains,
+                               check=False)
     return accel
 
 
-def safety_filter(run, sensed: Sensed, accel: np.ndarray) -> np.ndarray:
-    """Safety stage: the reactive layer (k-d tree pairs) where asked for, or while a transition
-    that failed CAPT's precondition has not settled. Returns the (N, 3) accelerations."""
-    s = run.s
-    followers = sensed.followers
-    if run.guarded and run.transition is None:
-        error = np.linalg.norm(run.slot_now[followers] - run.state.position[followers], axis=1)
-        run.guarded = not bool(np.nanmax(error, initial=0.0) <= s.tolerance_m)
-    if not (s.safety.reactive or run.guarded):
+def still_guarded(guarded: bool, in_transition: bool, slot_now, position, followers, tolerance_m: float) -> bool:
+    """Whether the reactive layer stays on after a transition that failed CAPT's precondition:
+    until every follower is within ``tolerance_m`` m of its slot ``slot_now`` (N, 3)."""
+    if not guarded or in_transition:
+        return guarded
+    error = np.linalg.norm(slot_now[followers] - position[followers], axis=1)
+    return not bool(np.nanmax(error, initial=0.0) <= tolerance_m)
+
+
+def safety_filter(setup: Setup, fleet: Fleet, guarded: bool, accel: np.ndarray, position, velocity) -> np.ndarray:
+    """Safety stage: the reactive layer (k-d tree pairs) where asked for, or while ``guarded``.
+    Returns the (N, 3) accelerations, m/s², world; the plan's leader is an obstacle, not moved."""
+    s = setup.scenario
+    if not (s.safety.reactive or guarded):
         return accel
-    flying = np.nonzero(run.alive)[0]
+    flying = np.nonzero(fleet.alive)[0]
     if flying.size > 1:
-        movable = ~((flying == run.leader) & run.leader_kinematic)  # the plan's leader is an obstacle
-        accel[flying] = reactive_separation(run.state.position[flying], run.state.velocity[flying], accel[flying],
-                                            s.safety_distance_m, s.vehicle.max_accel_mps2, movable, s.control_period_s)
+        movable = ~((flying == fleet.leader) & fleet.leader_kinematic)
+        accel[flying] = reactive_separation(position[flying], velocity[flying], accel[flying], s.safety_distance_m,
+                                            s.vehicle.max_accel_mps2, movable, s.control_period_s)
     return accel

@@ -13,7 +13,7 @@ import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from swarmshape.model.scenario import ScenarioError, resolve_scenario, tomllib
+from swarmshape.model import ScenarioError, TOMLDecodeError, parse_toml, resolve_scenario
 
 __all__ = ["RunSpec", "SweepPlan", "SweepError", "parse_seeds", "parse_grid", "plan_from_file"]
 
@@ -173,8 +173,8 @@ def plan_from_file(path: str | Path, scenario_override: str | None = None) -> Sw
     """
     path = Path(path)
     try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except (OSError, tomllib.TOMLDecodeError) as error:
+        data = parse_toml(path.read_text(encoding="utf-8"))
+    except (OSError, TOMLDecodeError) as error:
         raise SweepError([f"{path}: not a readable sweep file ({error})"]) from None
     unknown = set(data) - {"scenario", "seeds", "set", "grid", "label"}
     if unknown:

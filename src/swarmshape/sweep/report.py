@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from swarmshape.analysis.sweep_stats import cell_label, cell_statistics, cells, numeric_keys, param_keys
+from swarmshape.analysis import cell_label, cell_statistics, cells, numeric_keys, param_keys
 
 __all__ = ["write_report", "REPORT_METRICS"]
 

@@ -71,8 +71,8 @@ def row_from_summary(spec: RunSpec, summary: dict | None, error: str | None) -> 
 def run_row(spec: RunSpec, keep_runs_dir: str | None = None) -> dict:
     """Run one spec (on a worker) and return its row; never raises for a failing run."""
     from swarmshape.io import write_summary, write_trajectories
-    from swarmshape.model.scenario import ScenarioError, resolve_scenario
-    from swarmshape.sim.loop import SimulationError, simulate
+    from swarmshape.model import ScenarioError, resolve_scenario
+    from swarmshape.sim import SimulationError, simulate
 
     started = time.perf_counter()
     summary, error = None, None
@@ -101,8 +101,8 @@ def run_row(spec: RunSpec, keep_runs_dir: str | None = None) -> dict:
 def warm_up():
     """Import the simulation and load every compiled kernel on a worker (a 0.2 s, 4-drone run of
     Experiment 1) before it gets real tasks, so no task pays for it."""
-    from swarmshape.model.scenario import resolve_scenario
-    from swarmshape.sim.loop import simulate
+    from swarmshape.model import resolve_scenario
+    from swarmshape.sim import simulate
 
     simulate(resolve_scenario("exp1", ["swarm.n_drones=4", "duration_s=0.2"]))
     return True

@@ -18,7 +18,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from swarmshape.io.runs import load_run  # noqa: E402
+from swarmshape.io import load_run  # noqa: E402
 
 __all__ = ["animate", "AnimationError"]
 

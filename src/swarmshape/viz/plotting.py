@@ -7,11 +7,12 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from pathlib import Path  # noqa: E402
 
-from swarmshape.analysis.metrics import median_slot_distance, worst_slot_distance  # noqa: E402
+from swarmshape.analysis import median_slot_distance, worst_slot_distance  # noqa: E402
 
 __all__ = ["plot_trajectories", "plot_tracking_error", "plot_snapshots", "plot_formation_error",
-           "plot_formations", "save_figures"]
+           "plot_formations", "save_figures", "save_figure"]
 
 _AXES = {"xy": (0, 1), "xz": (0, 2)}
 TRACKS_SHOWN = 400  # above this many followers, an evenly spaced sample of tracks is drawn
@@ -142,21 +143,22 @@ def save_figures(result, out_dir) -> list:
     written = []
     for plane in ("xy", "xz"):
         ax = plot_trajectories(result, plane)
-        written.append(_save(ax.figure, out_dir / f"trajectories_{plane}.png"))
-    written.append(_save(plot_tracking_error(result).figure, out_dir / "tracking_error.png"))
-    written.append(_save(plot_formation_error(result).figure, out_dir / "formation_error.png"))
+        written.append(save_figure(ax.figure, out_dir / f"trajectories_{plane}.png"))
+    written.append(save_figure(plot_tracking_error(result).figure, out_dir / "tracking_error.png"))
+    written.append(save_figure(plot_formation_error(result).figure, out_dir / "formation_error.png"))
     starts = sorted({start for _, start in result.phases[1:]})
     if len(starts) == 1:  # the paper's Figure 7: before, at and after the switch, and the end
         switch = starts[0]
         fig = plot_snapshots(result, [max(switch - 1.0, 0.0), switch, switch + 3.0, result.time[-1]])
-        written.append(_save(fig, out_dir / "snapshots.png"))
+        written.append(save_figure(fig, out_dir / "snapshots.png"))
     elif starts:  # a show: each shape just before the next begins, and the last one
         fig = plot_snapshots(result, [max(start - 0.5, 0.0) for start in starts[:5]] + [result.time[-1]])
-        written.append(_save(fig, out_dir / "snapshots.png"))
+        written.append(save_figure(fig, out_dir / "snapshots.png"))
     return written
 
 
-def _save(fig, path):
+def save_figure(fig, path) -> Path:
+    """Write ``fig`` as a PNG to ``path`` (atomically) and close it; returns ``path``."""
     from swarmshape.io import write_atomic
 
     write_atomic(path, lambda h: fig.savefig(h, format="png", dpi=110))

@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from swarmshape.io import to_json, write_atomic
-from swarmshape.io.runs import load_run
+from swarmshape.io import load_run
 
 __all__ = ["write_viewer", "quantisation", "swarm_radius", "encode_track", "decode_track"]
 

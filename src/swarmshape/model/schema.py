@@ -1,30 +1,17 @@
-"""Scenario schema (pydantic), TOML loading and the built-in scenarios.
+"""The scenario schema (pydantic): every key of a scenario file, its unit, default and check.
 
-A scenario file is TOML; every key is checked: unknown keys, wrong types, NaN or infinite
-numbers, non-positive spacings, masses, limits and time steps, and too few drones are reported
-as one line per problem, naming the field (``ScenarioError``).
+Unknown keys, wrong types, NaN or infinite numbers, non-positive spacings, masses, limits and time
+steps, and too few drones are reported as one line per problem, naming the field
+(:class:`ScenarioError`).
 """
 
 from __future__ import annotations
 
-import sys
-from pathlib import Path
 from typing import Annotated, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover
-    import tomli as tomllib
-
-__all__ = ["Scenario", "ScenarioError", "load_scenario", "builtin_scenarios", "resolve_scenario"]
-
-# Installed wheels carry the files inside the package; a source checkout has them at the top.
-_PACKAGE = Path(__file__).resolve().parents[1]  # swarmshape/
-SCENARIO_DIR = next((d for d in (_PACKAGE / "scenarios", _PACKAGE.parents[1] / "scenarios") if d.is_dir()),
-                    _PACKAGE / "scenarios")
-BUILTIN = {"exp1": "exp1-v-formation.toml", "exp2": "exp2-circle-to-lines.toml", "show16k": "show16k.toml"}
+__all__ = ["Scenario", "ScenarioError", "scenario_from_dict", "FormationConfig", "AssignmentConfig"]
 
 Positive = Annotated[float, Field(gt=0, allow_inf_nan=False)]
 NonNegative = Annotated[float, Field(ge=0, allow_inf_nan=False)]
@@ -244,139 +231,3 @@ def scenario_from_dict(data: dict, source: str = "scenario") -> Scenario:
         return Scenario.model_validate(data)
     except ValidationError as error:
         raise ScenarioError(_problems(error), source) from None
-
-
-def read_scenario_data(path: str | Path) -> dict:
-    """Parse a TOML scenario file into a dict (not yet validated)."""
-    path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as error:
-        raise ScenarioError([f"cannot read: {error.strerror}"], str(path)) from None
-    try:
-        return tomllib.loads(text)
-    except tomllib.TOMLDecodeError as error:
-        raise ScenarioError([f"not valid TOML: {error}"], str(path)) from None
-
-
-def apply_overrides(data: dict, overrides: list[str]) -> dict:
-    """Apply ``key.path=value`` overrides (value in TOML syntax, bare words as strings) to a copy."""
-    import copy
-
-    data = copy.deepcopy(data)
-    for item in overrides:
-        key, sep, raw = item.partition("=")
-        if not sep or not key.strip():
-            raise ScenarioError([f"--set {item!r}: expected key.path=value"])
-        try:
-            value = tomllib.loads(f"v = {raw.strip()}")["v"]
-        except tomllib.TOMLDecodeError:
-            value = raw.strip()
-        node = data
-        parts = key.strip().split(".")
-        for part in parts[:-1]:
-            node = node.setdefault(part, {})
-            if not isinstance(node, dict):
-                raise ScenarioError([f"--set {key}: {part} is not a table"])
-        node[parts[-1]] = value
-    return data
-
-
-def load_scenario(path: str | Path, overrides: list[str] = ()) -> Scenario:
-    """Read and validate a TOML scenario file, with optional ``key=value`` overrides."""
-    path = Path(path)
-    data = apply_overrides(read_scenario_data(path), list(overrides))
-    scenario = scenario_from_dict(data, str(path))
-    return _resolve_csv_paths(scenario, path.parent)
-
-
-def _resolve_csv_paths(scenario: Scenario, base: Path) -> Scenario:
-    formations = {}
-    for name, formation in scenario.formations.items():
-        if formation.path and not Path(formation.path).is_absolute():
-            formation = formation.model_copy(update={"path": str(base / formation.path)})
-        formations[name] = formation
-    return scenario.model_copy(update={"formations": formations})
-
-
-def builtin_scenarios() -> dict[str, Path]:
-    """Built-in scenario names and their files."""
-    return {name: SCENARIO_DIR / file for name, file in BUILTIN.items()}
-
-
-def resolve_scenario(name_or_path: str, overrides: list[str] = ()) -> Scenario:
-    """A built-in name (``exp1``, ``exp2``) or a TOML path -> validated :class:`Scenario`."""
-    builtin = builtin_scenarios()
-    if name_or_path in builtin:
-        return load_scenario(builtin[name_or_path], overrides)
-    path = Path(name_or_path)
-    if not path.is_file():
-        raise ScenarioError([f"no such file, and not a built-in scenario ({', '.join(builtin)})"], name_or_path)
-    return load_scenario(path, overrides)
-
-
-
-def make_formation(config: FormationConfig, n_slots: int, name: str = "formation"):
-    """Build the :class:`~swarmshape.model.formations.Formation` a config describes, with ``n_slots`` slots.
-
-    A ``csv`` formation reads its offsets (m, formation frame; columns x, y, z; ``#`` comments and
-    one header line allowed) and keeps all of them whatever ``n_slots`` is: with more slots than
-    followers the first rows are filled first, with fewer the extra followers are spares (no slot;
-    the simulation parks them above the formation, and they take a slot when a drone is lost).
-    """
-    formation = _template(config, n_slots, name)
-    if not config.centre and not any(config.offset_m):
-        return formation
-    from swarmshape.model.formations import custom_formation
-
-    offsets = formation.offsets - (formation.offsets.mean(axis=0) if config.centre else 0.0) + config.offset_m
-    return custom_formation(offsets, name=formation.name)
-
-
-def _template(config: FormationConfig, n_slots: int, name: str):
-    from swarmshape.model import formations as f
-
-    if config.shape == "v":
-        return f.v_formation(n_slots, angle_deg=config.angle_deg, layers=config.layers,
-                             layer_spacing_m=config.layer_spacing_m, spacing_m=config.spacing_m)
-    if config.shape == "circle":
-        return f.circle_formation(n_slots, layers=config.layers, layer_spacing_m=config.layer_spacing_m,
-                                  radius_m=config.radius_m, radius_step_m=config.radius_step_m)
-    if config.shape == "lines":
-        return f.lines_formation(n_slots, lines=config.lines, line_spacing_m=config.line_spacing_m,
-                                 spacing_m=config.spacing_m)
-    if config.shape == "grid":
-        return f.grid_formation(n_slots, columns=config.columns, spacing_m=config.spacing_m)
-    if config.shape == "sphere":
-        return f.sphere_formation(n_slots, radius_m=config.radius_m)
-    if config.shape == "torus":
-        return f.torus_formation(n_slots, radius_m=config.radius_m, tube_radius_m=config.tube_radius_m)
-    return f.custom_formation(read_points_csv(config.path, f"formations.{name}.path"), name=name)
-
-
-def _numeric_row(line: str) -> bool:
-    try:
-        [float(x) for x in line.split(",")]
-    except ValueError:
-        return False
-    return True
-
-
-def read_points_csv(path: str, field: str):
-    """Points (K, 3), m, from a CSV of x, y, z rows (``#`` comments and one header line allowed)."""
-    import numpy as np
-
-    try:
-        with open(path, encoding="utf-8") as handle:
-            lines = [line for line in handle if line.strip() and not line.lstrip().startswith("#")]
-    except OSError as error:
-        raise ScenarioError([f"{field}: cannot read {path}: {error.strerror}"]) from None
-    if lines and not _numeric_row(lines[0]):
-        lines = lines[1:]  # a header (not "any letter": 1.5e+01 is a number)
-    try:
-        offsets = np.array([[float(x) for x in line.split(",")] for line in lines], dtype=float)
-    except ValueError as error:
-        raise ScenarioError([f"{field}: not numeric CSV ({error})"]) from None
-    if offsets.ndim != 2 or offsets.shape[0] == 0 or offsets.shape[1] != 3 or not np.isfinite(offsets).all():
-        raise ScenarioError([f"{field}: expected rows of 3 finite numbers x, y, z"])
-    return offsets

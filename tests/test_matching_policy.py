@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from swarmshape.sim.matching_policy import Assigner, distance_norm
-from swarmshape.model.scenario import AssignmentConfig
+from swarmshape.sim.matching_policy import MatchingPolicy, distance_norm
+from swarmshape.model.schema import AssignmentConfig
 
 SLOTS = np.array([[1.0, 0, 0], [9.0, 0, 0]])
 # first the drones sit at 9 m and 1 m (drone 0 -> slot 1); then they move to 0 m and 10 m, where
@@ -14,7 +14,7 @@ AFTER = np.array([[0.0, 0, 0], [10.0, 0, 0]])
 
 
 def held_after_move(objective, hysteresis_m):
-    assigner = Assigner(AssignmentConfig(objective=objective, hysteresis_m=hysteresis_m), 2)
+    assigner = MatchingPolicy(AssignmentConfig(objective=objective, hysteresis_m=hysteresis_m), 2)
     followers = np.arange(2)
     assert assigner.update(0.0, "k", followers, BEFORE, SLOTS).tolist() == [1, 0]
     return assigner.update(0.1, "k", followers, AFTER, SLOTS).tolist() == [1, 0]

@@ -1,0 +1,97 @@
+"""``swarmshape run [SCENARIO]``: simulate, write summary.json, trajectories and figures, print a table."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+__all__ = ["add_parsers", "run", "summary_table"]
+
+
+def add_parsers(sub) -> None:
+    run_parser = sub.add_parser("run", help="simulate a scenario and write summary.json, trajectories and figures")
+    run_parser.add_argument("scenario", nargs="?", default="exp1",
+                            help="built-in name (exp1: V assembly, exp2: circle -> lines) or a TOML file; default exp1")
+    run_parser.add_argument("--out", type=Path, default=None, help="output folder (default runs/<scenario name>)")
+    run_parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                            help="override a scenario value, e.g. --set control.law=paper (repeatable)")
+    run_parser.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    run_parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    run_parser.add_argument("--record", choices=("auto", "memory", "stream"), default="auto",
+                            help="histories in memory (float64; .npz + .csv) or streamed to trajectories.h5 (float32; "
+                                 "+ .parquet); auto streams from 2,000 drones or a history above 256 MB")
+    run_parser.set_defaults(handler=run)
+
+
+def summary_table(summary: dict) -> str:
+    """The run's summary as an aligned two-column text table."""
+    rows = [("scenario", summary["scenario"]), ("drones", summary["n_drones"]),
+            ("control law", summary["control_law"]), ("leader arrival", f"{summary['leader_arrival_s']:.1f} s")]
+    for phase in summary["phases"]:
+        assembled = "never" if phase["assembled_s"] is None else f"{phase['assembled_s']:.2f} s"
+        after = phase["max_error_after_assembly_m"]
+        rows.append((f"phase {phase['formation']} @ {phase['start_s']:g} s",
+                     f"assembled after {assembled}" + ("" if after is None else f", then max error {after:.3f} m")))
+    tracked = summary["tracked_follower"]
+    conv = ", ".join("-" if c is None else f"{c:.2f}" for c in tracked["convergence_s"])
+    rows.append((f"follower {tracked['id']} convergence x/y/z", f"{conv} s"))
+    rows.append(("min separation", f"{summary['min_separation_m']:.2f} m at t = {summary['min_separation_at_s']:.2f} s"))
+    rows.append((f"pairs closer than {summary['safety_distance_m']:g} m", summary["close_pairs"]))
+    rows.append(("reassignments", summary["reassignments"]))
+    rows.append(("assignment solve", f"mean {summary['assignment_solve_ms']['mean']:.3f} ms, "
+                                     f"max {summary['assignment_solve_ms']['max']:.3f} ms"))
+    rows.append(("path length", f"total {summary['total_path_length_m']:.0f} m, max {summary['max_path_length_m']:.0f} m"))
+    rows.append(("max thrust", f"{summary['max_thrust_n']:.0f} N"))
+    actuators = summary["actuators"]
+    rows.append(("rotors", f"max {actuators['max_rotor_speed_radps']:.0f} rad/s, saturated "
+                           f"{100 * actuators['saturated_fraction']:.2f} % of drone-steps, "
+                           f"max tilt {actuators['max_tilt_deg']:.1f} deg"))
+    rows.append(("wall time", f"{summary['wall_time_s']:.2f} s for {summary['duration_s']:g} s simulated"))
+    width = max(len(k) for k, _ in rows)
+    return "\n".join(f"  {k:<{width}}  {v}" for k, v in rows)
+
+
+def _progress_bar(scenario):
+    from tqdm import tqdm
+
+    return tqdm(total=scenario.duration_s, unit="sim s", desc=scenario.name,
+                bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.1f}/{total:.0f} sim s [{elapsed}<{remaining}]")
+
+
+def run(args) -> int:
+    from swarmshape.io import write_summary, write_trajectories
+    from swarmshape.model import ScenarioError, resolve_scenario
+    from swarmshape.sim import SimulationError, simulate
+
+    try:
+        scenario = resolve_scenario(args.scenario, args.overrides)
+    except ScenarioError as error:
+        for problem in error.problems:
+            print(f"swarmshape: {args.scenario}: {problem}", file=sys.stderr)
+        return 2
+    out = args.out or Path("runs") / scenario.name
+    bar = None if args.quiet else _progress_bar(scenario)
+    progress = None if bar is None else (lambda done, total: bar.update(done - bar.n))
+    status = 0
+    try:
+        result = simulate(scenario, progress=progress, record=args.record, recording_path=out / "trajectories.h5")
+    except SimulationError as error:
+        print(f"swarmshape: {args.scenario}: {error}; writing what was simulated", file=sys.stderr)
+        result, status = error.partial, (130 if error.interrupted else 1)
+    except (ScenarioError, ValueError) as error:
+        print(f"swarmshape: {args.scenario}: {error}", file=sys.stderr)
+        return 2
+    finally:
+        if bar is not None:
+            bar.close()
+    summary = result.summary()
+    write_summary(summary, out)
+    written = write_trajectories(result, out)
+    if not args.no_figures and result.time.size > 1:
+        from swarmshape.viz import save_figures
+
+        save_figures(result, out)
+    print(summary_table(summary))
+    tables = f"{out}/summary.json, " + ", ".join(Path(p).name for p in written)
+    print(f"wrote {tables}" + ("" if args.no_figures else ", figures (*.png)"))
+    return status
