@@ -16,7 +16,7 @@ Cost kinds: ``euclidean`` and ``squared`` — distances (m, m^2) from a Gaussian
 every entry grows by U(0, 0.01)); "ours warm" is the solver alone on the given matrix, starting
 from the previous matching and duals; "assign warm" is the whole ``assign(positions, slots,
 warm_start=previous)`` call, building the cost matrix included (for squared costs it solves the
-translation-invariant centred form, see ``swarmshape.assignment.api._centred_squared``).
+translation-invariant centred form, see ``swarmshape.assignment.costs.centred_terms``).
 """
 
 from __future__ import annotations

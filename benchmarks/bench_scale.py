@@ -104,7 +104,7 @@ CHILD = textwrap.dedent("""
     elif solver in ("scipy-sparse", "ortools-sparse", "ortools-dense"):
         if solver.endswith("sparse"):  # our final candidate graph (square instances)
             from swarmshape.assignment.sparse import scale
-            from swarmshape.assignment.costs import Objective
+            from swarmshape.assignment import Objective
             captured = {}
             real = scale.sparse_solve
             def spy(n_, rows, cols, costs, warm=None, rtol=1e-12):

@@ -331,3 +331,38 @@ def test_drones_sitting_equally_well_keep_their_slots():
                              np.sin(np.linspace(0, 2 * np.pi, 12, endpoint=False)), np.zeros(12)])
     result = assign(np.zeros((12, 3)), slots)
     np.testing.assert_array_equal(result.slot_of, np.arange(12))
+
+
+def test_objective_and_transform_parse_config_strings_and_name_the_setting_when_wrong():
+    from swarmshape.assignment import Transform
+
+    assert Objective.parse("SUM_SQUARED") is Objective.SUM_SQUARED and Objective.parse(Objective.SUM) is Objective.SUM
+    assert Transform.parse("Paper") is Transform.PAPER
+    with pytest.raises(ValueError, match=r"^objective: unknown value 'max'; expected one of 'sum', 'sum_squared', "
+                                         r"'bottleneck'$"):
+        Objective.parse("max")
+    with pytest.raises(ValueError, match=r"^transform: unknown value 3; expected one of 'exact', 'paper'$"):
+        Transform.parse(3)
+
+
+def test_centred_terms_split_the_squared_distances_the_dense_and_sparse_paths_solve():
+    from swarmshape.assignment.costs import centred_terms
+
+    rng = np.random.default_rng(5)
+    positions, slots = rng.normal(0, 50, (30, 3)), rng.normal(0, 50, (40, 3)) + [400.0, 0.0, 90.0]
+    p_c, s_c, row, col = centred_terms(positions, slots)
+    kernel = -2.0 * (p_c @ s_c.T)
+    np.testing.assert_allclose(kernel + row[:, None] + col[None, :], cost_matrix(positions, slots, "sum_squared"),
+                               rtol=1e-10, atol=1e-6)
+    moved_p, moved_s, _, _ = centred_terms(positions + [20.0, -3.0, 1.0], slots + [7.0, 7.0, 7.0])
+    np.testing.assert_allclose(-2.0 * (moved_p @ moved_s.T), kernel, rtol=1e-9, atol=1e-6)  # translation-free
+
+
+def test_validate_points_is_exported_by_the_package_and_names_the_bad_point():
+    import swarmshape.assignment as assignment
+    from swarmshape.assignment.api import validate_points
+
+    assert assignment.validate_points is validate_points and "validate_points" in assignment.__all__
+    assert validate_points([[1, 2, 3]], "slots", "slot").dtype == np.float64
+    with pytest.raises(ValueError, match=r"^positions: drone 1 has a non-finite coordinate"):
+        validate_points([[0.0, 0, 0], [np.nan, 0, 0]], "positions", "drone")

@@ -8,7 +8,7 @@ from scipy.optimize import linear_sum_assignment as scipy_lsa
 
 import swarmshape.assignment.sparse.rectangular as rectangular
 from swarmshape.assignment import SPARSE_MIN_DRONES, Objective, assign, cost_matrix, verify, verify_points
-from swarmshape.assignment.sparse.keeping import _LastNeighbours, held_nearest
+from swarmshape.assignment.sparse.keeping import LastNeighbours as _LastNeighbours, held_nearest
 from swarmshape.model.formations import grid_formation, sphere_formation, v_formation
 
 

@@ -8,7 +8,7 @@ from scipy.optimize import linear_sum_assignment as scipy_lsa
 
 import swarmshape.assignment.sparse.scale as scale
 from swarmshape.assignment import SPARSE_MIN_DRONES, Objective, assign, cost_matrix, verify, verify_points
-from swarmshape.assignment.sparse.km import sparse_solve
+from swarmshape.assignment.sparse import sparse_solve
 from swarmshape.model.formations import grid_formation, sphere_formation, v_formation
 
 
@@ -106,3 +106,19 @@ def test_verify_points_agrees_with_verify_on_small_problems():
             assert verify_points(positions, slots, result) and verify(cost_matrix(positions, slots, objective), result)
             bad = replace(result, slot_duals=result.slot_duals + 0.5)
             assert not verify_points(positions, slots, bad)
+
+
+def test_rank_pairs_are_perfect_matchings_when_square_and_injective_when_not():
+    from swarmshape.assignment.sparse.candidates import extended_state, rank_pairs, seed_pairs
+
+    rng = np.random.default_rng(2)
+    for n, m in ((50, 50), (37, 90)):
+        rows, cols = rank_pairs(rng.normal(size=(n, 3)), rng.normal(size=(m, 3)))
+        for axis in range(3):
+            r, c = rows[axis * n:(axis + 1) * n], cols[axis * n:(axis + 1) * n]
+            assert sorted(r) == list(range(n)) and np.unique(c).size == n
+    seed = rng.permutation(50)  # a square seed needs no dummy: its keys are i * n + seed_i
+    assert (extended_state(seed, 50) == seed).all()
+    assert (seed_pairs(np.empty(0, np.int64), seed, 50) == np.sort(np.arange(50) * 50 + seed)).all()
+    completed = extended_state(np.array([4, 0, 2]), 6)  # rows 3.. (dummies) take the empty columns
+    assert completed.tolist() == [4, 0, 2, 1, 3, 5]

@@ -26,18 +26,8 @@ _LAZY = {"simulate": "swarmshape.sim", "SimResult": "swarmshape.sim", "Simulatio
          "Scenario": "swarmshape.model", "ScenarioError": "swarmshape.model", "load_scenario": "swarmshape.model",
          "resolve_scenario": "swarmshape.model"}
 
-__all__ = [
-    "Assignment",
-    "Objective",
-    "Transform",
-    "assign",
-    "cost_matrix",
-    "linear_sum_assignment",
-    "verify",
-    "verify_points",
-    *_LAZY,
-    "__version__",
-]
+__all__ = ["Assignment", "Objective", "Transform", "assign", "cost_matrix", "linear_sum_assignment", "verify",
+           "verify_points", *_LAZY, "__version__"]
 
 legacy.install()
 

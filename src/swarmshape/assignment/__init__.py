@@ -14,17 +14,20 @@ verify_points
 
 From ``SPARSE_MIN_DRONES`` drones or slots on, problems are solved on a sparse candidate graph
 and certified over all pairs, so 16,000 drones need no 16,000 × 16,000 matrix: square ``sum`` /
-``sum_squared`` (:mod:`.scale`), rectangular ones and slot priorities (:mod:`.rectangular`),
-``bottleneck`` (:mod:`.bottleneck_scale`); warm formation keeping uses :mod:`.keeping`. Forbidden
-pairs and the paper's transform use the dense matrix.
+``sum_squared`` (:mod:`.sparse.scale`), rectangular ones and slot priorities
+(:mod:`.sparse.rectangular`), ``bottleneck`` (:mod:`.sparse.bottleneck`); warm formation keeping
+uses :mod:`.sparse.keeping`. Forbidden pairs and the paper's transform use the dense matrix
+(:mod:`.dense`).
 cost_matrix
     The cost matrix an objective minimises.
+validate_points
+    A finite ``(K, 3)`` float64 array from any array_like, or a one-line ``ValueError``.
 """
 
-from swarmshape.assignment.api import SPARSE_MIN_DRONES, Assignment, assign
+from swarmshape.assignment.api import SPARSE_MIN_DRONES, Assignment, assign, validate_points
 from swarmshape.assignment.certify import verify, verify_points
 from swarmshape.assignment.costs import PAPER_EPSILON_M, Objective, Transform, cost_matrix
-from swarmshape.assignment.dense.lsa import linear_sum_assignment
+from swarmshape.assignment.dense import linear_sum_assignment
 
 __all__ = [
     "Assignment",
@@ -35,6 +38,7 @@ __all__ = [
     "assign",
     "cost_matrix",
     "linear_sum_assignment",
+    "validate_points",
     "verify",
     "verify_points",
 ]

@@ -6,13 +6,9 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from swarmshape.assignment.dense import km
-from swarmshape.assignment.dense.bottleneck import bottleneck_threshold
-from swarmshape.assignment.sparse.bottleneck import solve_bottleneck_points
-from swarmshape.assignment.costs import Objective, Transform, cost_matrix, paper_weights
-from swarmshape.assignment.dense.lsa import solve_oriented
-from swarmshape.assignment.sparse.rectangular import extended_state, solve_rectangular
-from swarmshape.assignment.sparse.scale import solve_geometric
+from swarmshape.assignment.costs import Objective, Transform, centred_terms, cost_matrix, paper_weights
+from swarmshape.assignment.dense import InfeasibleError, bottleneck_threshold, solve_cold, solve_oriented
+from swarmshape.assignment.sparse import extended_state, solve_bottleneck_points, solve_geometric, solve_rectangular
 
 __all__ = ["Assignment", "assign", "validate_points", "SPARSE_MIN_DRONES"]
 
@@ -62,7 +58,7 @@ class Assignment:
     total_distance_m: float
     max_distance_m: float
     n_reaugmented: int
-    #: Slot labels of the matrix the solver actually saw (see ``_centred_squared``), for warm starts.
+    #: Slot labels of the matrix the solver actually saw (see :func:`.costs.centred_terms`), for warm starts.
     solver_slot_duals: np.ndarray | None = field(default=None, repr=False)
     method: str = "dense"
 
@@ -99,23 +95,6 @@ def validate_points(points, name: str, what: str) -> np.ndarray:
     return array
 
 
-def _centred_squared(positions, slots):
-    """Square SUM_SQUARED problems are solved on ``K_ij = -2 (p_i - p̄)·(s_j - s̄)``.
-
-    ``||p_i - s_j||^2 = K_ij + r_i + q_j`` with ``r_i = |p̃_i|^2 + 2D·p̃_i + |D|^2`` and
-    ``q_j = |s̃_j|^2 - 2D·s̃_j`` (``p̃, s̃`` centred, ``D = p̄ - s̄``). In a square problem every row
-    and column is matched once, so row and column terms do not change the optimal matching; and
-    ``K`` does not change when the swarm or the formation translates, so a warm start after the
-    formation moves 20 m finds its old matching still tight. Returns ``K, r, q``.
-    """
-    p_mean, s_mean = positions.mean(axis=0), slots.mean(axis=0)
-    p_c, s_c, offset = positions - p_mean, slots - s_mean, p_mean - s_mean
-    kernel = -2.0 * (p_c @ s_c.T)
-    row = np.einsum("ij,ij->i", p_c, p_c) + 2.0 * p_c @ offset + offset @ offset
-    col = np.einsum("ij,ij->i", s_c, s_c) - 2.0 * s_c @ offset
-    return kernel, row, col
-
-
 def _solver_cost(positions, slots, objective, transform, forbidden):
     """The matrix to minimise, the objective's matrix, distances (m), and dual shifts (or None)."""
     base = cost_matrix(positions, slots, objective)
@@ -124,8 +103,8 @@ def _solver_cost(positions, slots, objective, transform, forbidden):
     if transform is Transform.PAPER:
         solver = -paper_weights(distances)
     elif objective is Objective.SUM_SQUARED and positions.shape[0] == slots.shape[0]:
-        solver, row, col = _centred_squared(positions, slots)
-        shifts = (row, col)
+        p_c, s_c, row, col = centred_terms(positions, slots)
+        solver, shifts = -2.0 * (p_c @ s_c.T), (row, col)
     else:
         solver = base.copy()
     if forbidden is not None:
@@ -145,7 +124,7 @@ def _priority_solve(cost, priority):
     n_dummy = columns.size - n
     dummy_rows = np.where(optional[columns], 0.0, np.inf)[None, :].repeat(n_dummy, axis=0)
     extended = np.ascontiguousarray(np.vstack([cost[:, columns], dummy_rows]))
-    match, _, _ = km.solve_cold(extended)
+    match, _, _ = solve_cold(extended)
     return columns[match[:n]]
 
 
@@ -230,7 +209,7 @@ def assign(positions, slots, *, objective: Objective | str = Objective.SUM,
                 cost = np.where(cost <= threshold, cost, np.inf)
             previous = None if warm is None else (warm.slot_of, warm.drone_duals, warm.solver_slot_duals)
             slot_of, drone_duals, slot_duals, n_reaugmented = solve_oriented(cost, previous)
-    except km.InfeasibleError:
+    except InfeasibleError:
         raise ValueError("forbidden: no assignment avoids every forbidden (drone, slot) pair") from None
     solver_slot_duals = slot_duals
     if shifts is not None:  # report duals of the objective's own matrix
@@ -247,7 +226,7 @@ def _sparse_assign(positions, slots, objective, warm):
 
 
 def _sparse_rectangular_assign(positions, slots, objective, warm):
-    """N != M on the sparse path: the smaller set are the rows (see :mod:`.rectangular`)."""
+    """N != M on the sparse path: the smaller set are the rows (see :mod:`.sparse.rectangular`)."""
     transposed = positions.shape[0] > slots.shape[0]
     rows, columns = (slots, positions) if transposed else (positions, slots)
     previous = None
@@ -269,7 +248,7 @@ def _priority_columns(priority, n):
 
 def _sparse_priority_assign(positions, slots, objective, priority, warm_start):
     """N < M with priorities on the sparse path: the required and the tied slots only, the tied
-    ones optional (dummy rows may take only them, :mod:`.rectangular`). Warm-started from a
+    ones optional (dummy rows may take only them, :mod:`.sparse.rectangular`). Warm-started from a
     previous sparse result of the same problem (same priorities)."""
     n = positions.shape[0]
     columns, optional = _priority_columns(priority, n)
@@ -298,7 +277,7 @@ def _sparse_priority_assign(positions, slots, objective, priority, warm_start):
 
 
 def _sparse_bottleneck_assign(positions, slots):
-    """The bottleneck objective without a matrix (see :mod:`.bottleneck_scale`)."""
+    """The bottleneck objective without a matrix (see :mod:`.sparse.bottleneck`)."""
     transposed = positions.shape[0] > slots.shape[0]
     rows, columns = (slots, positions) if transposed else (positions, slots)
     col_of_row, row_duals, column_duals, _, stats = solve_bottleneck_points(rows, columns)

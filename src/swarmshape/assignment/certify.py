@@ -5,10 +5,9 @@ from __future__ import annotations
 import numpy as np
 
 from swarmshape.assignment.api import Assignment, validate_points
-from swarmshape.assignment.dense.bottleneck import has_matching_below
-from swarmshape.assignment.sparse.bottleneck import saturates_within
 from swarmshape.assignment.costs import Objective, Transform, cost_matrix, paper_weights
-from swarmshape.assignment.sparse.violations import all_pairs_violations
+from swarmshape.assignment.dense import has_matching_below
+from swarmshape.assignment.sparse import all_pairs_violations, saturates_within
 
 __all__ = ["verify", "verify_points"]
 

@@ -13,14 +13,32 @@ import enum
 import numpy as np
 from numba import njit
 
-__all__ = ["Objective", "Transform", "cost_matrix", "PAPER_EPSILON_M"]
+__all__ = ["Objective", "Transform", "cost_matrix", "centred_terms", "paper_weights", "PAPER_EPSILON_M"]
 
 #: The ``epsilon`` of the paper's reciprocal transform ``1 / (w + epsilon)``, in metres.
 PAPER_EPSILON_M = 1e-6
 
 
-class Objective(enum.Enum):
-    """What a slot assignment minimises."""
+class _ConfigChoice(enum.Enum):
+    """An enum read from configuration: :meth:`parse` maps a member or its value (any case) to it."""
+
+    @classmethod
+    def parse(cls, value):
+        """The member for ``value`` (a member, or its value as a string in any case).
+
+        Raises ``ValueError`` naming the setting (the class name in lower case) and the values it takes.
+        """
+        if isinstance(value, cls):
+            return value
+        try:
+            return cls(str(value).lower())
+        except ValueError:
+            names = ", ".join(repr(member.value) for member in cls)
+            raise ValueError(f"{cls.__name__.lower()}: unknown value {value!r}; expected one of {names}") from None
+
+
+class Objective(_ConfigChoice):
+    """What a slot assignment minimises (``Objective.parse("sum_squared")`` reads a config string)."""
 
     #: Total distance ``sum_i ||p'_pi(i) - p_i||`` (m): the paper's objective.
     SUM = "sum"
@@ -30,20 +48,10 @@ class Objective(enum.Enum):
     #: makespan at equal speeds; ties broken by the smallest total distance.
     BOTTLENECK = "bottleneck"
 
-    @classmethod
-    def parse(cls, value: "Objective | str") -> "Objective":
-        """Map a config string (``"sum"``, ``"sum_squared"``, ``"bottleneck"``) to the enum."""
-        if isinstance(value, cls):
-            return value
-        try:
-            return cls(str(value).lower())
-        except ValueError:
-            names = ", ".join(repr(o.value) for o in cls)
-            raise ValueError(f"objective: unknown value {value!r}; expected one of {names}") from None
 
 
-class Transform(enum.Enum):
-    """How the minimum-cost problem is handed to the matching solver."""
+class Transform(_ConfigChoice):
+    """How the minimum-cost problem is handed to the matching solver (``Transform.parse("paper")``)."""
 
     #: Minimise the cost directly (equivalent to maximising ``C - w``): exact.
     EXACT = "exact"
@@ -51,17 +59,6 @@ class Transform(enum.Enum):
     #: ``sum w``: it favours making a few distances tiny over keeping the total small. Kept only
     #: to reproduce the paper and measure its excess (``benchmarks/bench_paper_transform.py``).
     PAPER = "paper"
-
-    @classmethod
-    def parse(cls, value: "Transform | str") -> "Transform":
-        """Map a config string (``"exact"``, ``"paper"``) to the enum."""
-        if isinstance(value, cls):
-            return value
-        try:
-            return cls(str(value).lower())
-        except ValueError:
-            names = ", ".join(repr(t.value) for t in cls)
-            raise ValueError(f"transform: unknown value {value!r}; expected one of {names}") from None
 
 
 def distance_matrix(positions: np.ndarray, slots: np.ndarray) -> np.ndarray:
@@ -120,3 +117,30 @@ def paper_weights(distances: np.ndarray, epsilon: float = PAPER_EPSILON_M) -> np
     """The paper's Step 3 weights ``w'_ij = 1 / (w_ij + epsilon)``, to be *maximised*."""
     with np.errstate(divide="ignore"):
         return 1.0 / (distances + epsilon)
+
+
+def centred_terms(positions: np.ndarray, slots: np.ndarray):
+    """Squared distances split as ``|p_i - s_j|² = K_ij + r_i + q_j``, with ``K_ij = -2 p̃_i·s̃_j``.
+
+    ``p̃, s̃`` are the drones and slots centred on their own means, ``D = p̄ - s̄``,
+    ``r_i = |p̃_i|² + 2 D·p̃_i + |D|²`` and ``q_j = |s̃_j|² - 2 D·s̃_j`` (m²). When every row and every
+    column is matched once (square problems), the row and column terms do not change which matching
+    is optimal, and ``K`` does not change when the swarm or the formation translates: so square
+    ``sum_squared`` problems are solved on ``K`` (formed by the dense path, edge by edge by the sparse
+    one), and a warm start after the formation moved 20 m finds its old matching still tight; the
+    objective's own duals are the solver's plus ``r`` and ``q``.
+
+    Parameters
+    ----------
+    positions : (N, 3) float64 ndarray — m
+    slots : (M, 3) float64 ndarray — m
+
+    Returns
+    -------
+    p̃ : (N, 3), s̃ : (M, 3) — m; r : (N,), q : (M,) — m²
+    """
+    p_mean, s_mean = positions.mean(axis=0), slots.mean(axis=0)
+    p_c, s_c, offset = positions - p_mean, slots - s_mean, p_mean - s_mean
+    row = np.einsum("ij,ij->i", p_c, p_c) + 2.0 * p_c @ offset + offset @ offset
+    col = np.einsum("ij,ij->i", s_c, s_c) - 2.0 * s_c @ offset
+    return p_c, s_c, row, col

@@ -77,7 +77,7 @@ def _table(run, kind, out: Path):
 def _crazyswarm2(run, args, origin) -> int:
     from tqdm import tqdm
 
-    from swarmshape.shows.crazyflie import CRAZYFLIE_MAX_PIECES, HEADER, fit_poly7, room_transform
+    from swarmshape.shows import CRAZYFLIE_HEADER, CRAZYFLIE_MAX_PIECES, fit_poly7, room_transform
     from swarmshape.io import write_atomic
     from swarmshape.viz import quantisation
 
@@ -97,7 +97,7 @@ def _crazyswarm2(run, args, origin) -> int:
                         args.scale * velocity[frames, drone], args.max_deviation)
         worst, pieces = max(worst, fit.max_deviation_m), pieces + [len(fit.durations)]
         rows = fit.rows()
-        text = HEADER + "\n" + "\n".join(",".join(f"{value:.9g}" for value in row) for row in rows) + "\n"
+        text = CRAZYFLIE_HEADER + "\n" + "\n".join(",".join(f"{value:.9g}" for value in row) for row in rows) + "\n"
         write_atomic(args.out / f"cf_{drone:03d}.csv", lambda handle, text=text: handle.write(text.encode()))
     over = sum(count > CRAZYFLIE_MAX_PIECES for count in pieces)
     print(f"wrote {len(pieces)} trajectories to {args.out}: pieces per drone {min(pieces)}-{max(pieces)}, "

@@ -27,8 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit, prange
 
-from swarmshape.assignment import assign, verify_points
-from swarmshape.assignment.api import validate_points
+from swarmshape.assignment import assign, validate_points, verify_points
 
 __all__ = ["MatchResult", "TransitionPlan", "match_points", "plan_transition", "transition_clearance",
            "MATCHING_METHODS", "TRANSITION_METHODS"]

@@ -27,7 +27,9 @@ with the sign flipped for minimisation).
   lazily once the path is found, as ``v_j -= delta - dist_j``. It is Dijkstra's algorithm on
   reduced costs: O(m) per tree column, O(n²·m) in all. The slack pass runs over dense arrays
   (no index lists), which the compiler turns into tight loops; that, plus the JV start, is what
-  makes it faster than scipy's compacted loop (``benchmarks/bench_assignment.py``).
+  makes it faster than scipy's compacted loop (``benchmarks/bench_assignment.py``). The flip of
+  the found path and the row reduction's step are :mod:`.augment`'s kernels, which the sparse
+  solver shares (its module says why the row scans stay one per layout).
 * **Step 7, extract the assignment** — ``col_of_row[i]`` is the column matched to row ``i``;
   row labels are recovered as ``u_i = C_{i, col_of_row[i]} - v_{col_of_row[i]}``.
 
@@ -55,6 +57,8 @@ from __future__ import annotations
 
 import numpy as np
 from numba import njit
+
+from swarmshape.assignment.dense.augment import augment_path, reduction_step
 
 __all__ = ["solve_cold", "solve_warm", "InfeasibleError"]
 
@@ -115,11 +119,11 @@ def _augmenting_row_reduction(cost, v, col_of_row, row_of_col, free_rows, n_free
 
     Requires a finite square matrix. The sweep is capped at ``4 * n_free`` steps: on geometric
     costs JV's original cap (``n`` steps per free row) lets it cycle through tiny label decrements
-    for longer than the shortest-path phase would take (measured: 0.39 s of 0.6 s at n = 1000). Each step gives a free row its best column, lowering that
-    column's label by the gap to the row's second best so the edge stays tight; the row displaced
-    from that column becomes free again (processed in this sweep when its label actually dropped).
+    for longer than the shortest-path phase would take (measured: 0.39 s of 0.6 s at n = 1000).
+    Each step (:func:`.augment.reduction_step`) gives a free row its best column.
     """
     n = cost.shape[0]
+    no_costs = np.empty(0, dtype=np.float64)  # the dense layout keeps no matched costs
     current = 0
     n_new_free = 0
     steps = 0
@@ -142,32 +146,15 @@ def _augmenting_row_reduction(cost, v, col_of_row, row_of_col, free_rows, n_free
                     best1 = reduced
                     j2 = j1
                     j1 = j
-        i_displaced = row_of_col[j1]
-        lowered = v[j1] - (best2 - best1)
-        lowers = lowered < v[j1]
-        if steps < _ARR_STEPS_PER_FREE_ROW * n_free:
-            if lowers:
-                v[j1] = lowered
-            elif i_displaced >= 0 and j2 >= 0:
-                j1 = j2
-                i_displaced = row_of_col[j2]
-            if i_displaced >= 0:
-                if lowers:
-                    current -= 1
-                    free_rows[current] = i_displaced
-                else:
-                    free_rows[n_new_free] = i_displaced
-                    n_new_free += 1
-        elif i_displaced >= 0:
-            free_rows[n_new_free] = i_displaced
-            n_new_free += 1
-        col_of_row[i_free] = j1
-        row_of_col[j1] = i_free
+        current, n_new_free = reduction_step(i_free, j1, j2, best1, best2, 0.0, 0.0, v, col_of_row, row_of_col,
+                                             no_costs, free_rows, current, n_new_free,
+                                             steps < _ARR_STEPS_PER_FREE_ROW * n_free)
     return n_new_free
 
 
 @njit(cache=True)
-def _shortest_augmenting_path(cost, v, col_of_row, row_of_col, start_row, slack, v_open, dist, parent, tree):
+def _shortest_augmenting_path(cost, v, col_of_row, row_of_col, start_row, slack, v_open, dist, parent, tree,
+                              no_costs):
     """Grow a Hungarian tree from ``start_row`` and augment; False if no finite path exists.
 
     Dijkstra on reduced costs with dense arrays: ``slack[j]`` is the smallest reduced cost from the
@@ -217,16 +204,7 @@ def _shortest_augmenting_path(cost, v, col_of_row, row_of_col, start_row, slack,
     for k in range(n_tree):
         j = tree[k]
         v[j] -= delta - dist[j]
-    # Augment along the alternating path ending at the free column j_min.
-    j = j_min
-    while True:
-        i = parent[j]
-        row_of_col[j] = i
-        previous = col_of_row[i]
-        col_of_row[i] = j
-        j = previous
-        if i == start_row:
-            break
+    augment_path(j_min, start_row, parent, col_of_row, row_of_col, no_costs, no_costs)
     return True
 
 
@@ -239,9 +217,10 @@ def _augment_all(cost, v, col_of_row, row_of_col, free_rows, n_free):
     dist = np.empty(m, dtype=np.float64)
     parent = np.empty(m, dtype=np.int64)
     tree = np.empty(m, dtype=np.int64)
+    no_costs = np.empty(0, dtype=np.float64)  # the dense layout keeps no matched costs
     for k in range(n_free):
         ok = _shortest_augmenting_path(
-            cost, v, col_of_row, row_of_col, free_rows[k], slack, v_open, dist, parent, tree
+            cost, v, col_of_row, row_of_col, free_rows[k], slack, v_open, dist, parent, tree, no_costs
         )
         if not ok:
             return False

@@ -23,7 +23,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
-from swarmshape.assignment.dense.bottleneck import hopcroft_karp
+from swarmshape.assignment.dense import hopcroft_karp
 from swarmshape.assignment.costs import Objective
 from swarmshape.assignment.sparse.rectangular import solve_rectangular
 from swarmshape.assignment.sparse.scale import solve_geometric

@@ -16,7 +16,7 @@ import numpy as np
 from numba import njit, prange
 from scipy.spatial import cKDTree
 
-__all__ = ["SLOT_NEIGHBOURS", "held_nearest"]
+__all__ = ["SLOT_NEIGHBOURS", "LastNeighbours", "held_nearest"]
 
 SLOT_NEIGHBOURS = 12
 REUSE_SHARE = 0.05  # rebuild the lists once the slots moved this share of a typical reach
@@ -57,7 +57,7 @@ def _held_best(points, slots, held, neighbours, reach, keep):
     return best, value, certified
 
 
-class _LastNeighbours:
+class LastNeighbours:
     """The slot neighbour lists of the last slot set seen (one entry: the formation being kept).
 
     The entry is one tuple swapped in a single assignment and read once per call, so threads
@@ -86,7 +86,7 @@ class _LastNeighbours:
         return entry[1], reach
 
 
-_LAST = _LastNeighbours()
+_LAST = LastNeighbours()
 
 
 def held_nearest(points, slots, held, keep):

@@ -9,12 +9,26 @@ problems tractable. Square problems only (n == m); everything here trusts its in
 Labels: ``v`` (columns) is kept explicitly; a matched row's label is implicit,
 ``u_i = C[i, col_of_row[i]] - v[col_of_row[i]]``. Invariant (dual feasibility on the graph):
 for every edge ``(i, j)`` of a matched row, ``C_ij - v_j >= u_i``.
+
+What is shared with the dense solver, and why the rest is not: the augmentation along the found
+path and the augmenting row reduction's step are one kernel each
+(:mod:`swarmshape.assignment.dense.augment`; this layout also records the matched edge's cost).
+The scans of a row — in the column reduction, the row reduction's search for a row's two best
+columns, the warm-start repair and the Dijkstra — are written once per layout on purpose: the dense loops run over
+``cost[i, :]`` with no index array (the branch-light slack pass over all columns that makes the
+dense solver faster than scipy's, see its module), these over a row's CSR slice
+``indices[indptr[i]:indptr[i + 1]]`` with a heap and reset-where-touched arrays (what makes a
+search O(E_touched log E_touched) instead of O(M)). Giving the dense solver CSR arrays (every
+column listed) would add an index load per entry to its hottest loop; giving this one a dense
+row would make it O(M) per search and need the N×M matrix.
 """
 
 from __future__ import annotations
 
 import numpy as np
 from numba import njit
+
+from swarmshape.assignment.dense import augment_path, reduction_step
 
 __all__ = ["sparse_solve"]
 
@@ -114,16 +128,7 @@ def _augment_from(start, indptr, indices, data, v, col_of_row, row_of_col, match
         j = touched[k]
         if scanned[j] and j != sink:
             v[j] -= delta - dist[j]
-    j = sink
-    while True:
-        i = pred[j]
-        row_of_col[j] = i
-        previous = col_of_row[i]
-        col_of_row[i] = j
-        matched_cost[i] = pred_cost[j]
-        j = previous
-        if i == start:
-            break
+    augment_path(sink, start, pred, col_of_row, row_of_col, pred_cost, matched_cost)
     return True, n_touched
 
 
@@ -235,30 +240,8 @@ def _augmenting_row_reduction(free_rows, indptr, indices, data, v, col_of_row, r
                     best1, j1, cost1 = reduced, j, data[e]
         if j1 < 0:
             continue  # a row without edges: the augmentation phase reports it
-        i_displaced = row_of_col[j1]
-        lowered = v[j1] - (best2 - best1)
-        lowers = best2 < np.inf and lowered < v[j1]
-        if steps < cap:
-            if lowers:
-                v[j1] = lowered
-            elif i_displaced >= 0 and j2 >= 0:
-                j1, cost1 = j2, cost2
-                i_displaced = row_of_col[j2]
-            if i_displaced >= 0:
-                col_of_row[i_displaced] = -1
-                if lowers:
-                    current -= 1
-                    rows[current] = i_displaced
-                else:
-                    rows[n_new_free] = i_displaced
-                    n_new_free += 1
-        elif i_displaced >= 0:
-            col_of_row[i_displaced] = -1
-            rows[n_new_free] = i_displaced
-            n_new_free += 1
-        col_of_row[i] = j1
-        row_of_col[j1] = i
-        matched_cost[i] = cost1
+        current, n_new_free = reduction_step(i, j1, j2, best1, best2, cost1, cost2, v, col_of_row, row_of_col,
+                                             matched_cost, rows, current, n_new_free, steps < cap)
     return rows[:n_new_free].copy()
 
 

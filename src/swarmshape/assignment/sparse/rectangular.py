@@ -2,10 +2,12 @@
 
 ``solve_rectangular(row_points, column_points, objective)`` for ``n < m`` points (the smaller set
 are the rows; :func:`~swarmshape.assignment.api.assign` orients the problem). It is the square
-problem of :mod:`.scale` with ``d = m - n`` **dummy rows** of cost 0 to every column: a column
-matched to a dummy is a column left empty. The extended problem is square, so the sparse
-Kuhn–Munkres and its warm starts apply unchanged, and its optimum restricted to the real rows is
-the optimum of the rectangular problem.
+problem with ``d = m - n`` **dummy rows** of cost 0 to every column: a column matched to a dummy
+is a column left empty. The extended problem is square, so the loop of :mod:`.scale`
+(:func:`~.scale.grow_and_certify`: this module is its second call), the sparse Kuhn–Munkres and
+its warm starts apply unchanged, and its optimum restricted to the real rows is the optimum of
+the rectangular problem. What this module adds: the dummies' first edges, their certificate, and
+the shift of the duals.
 
 Candidates: each real row's ``k`` nearest columns and each column's ``k`` nearest rows (raw and
 after scaling both sets to the same RMS radius), the pairs of equal *scaled* rank along x, y, z
@@ -27,26 +29,17 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
-from swarmshape.assignment.costs import Objective
-from swarmshape.assignment.sparse.scale import (CANDIDATES_PER_POINT, MAX_ROUNDS, MULTISCALE_MIN, NEAREST_HELD_SHARE, WARM_SQUARED_CANDIDATES,
-                    _knn_pairs, _normalised, _unique_sorted, centred_terms, coarse_start, join_pairs, restrict,
-                    solve_geometric)
+from swarmshape.assignment.costs import Objective, centred_terms
+from swarmshape.assignment.sparse.candidates import knn_pairs, normalised, rank_pairs, unique_sorted
+from swarmshape.assignment.sparse.coarse import MULTISCALE_MIN, coarse_start
 from swarmshape.assignment.sparse.keeping import held_nearest
-from swarmshape.assignment.sparse.km import sparse_solve
-from swarmshape.assignment.sparse.violations import VIOLATORS_PER_ROW, LiftedQueries, distance_violators
+from swarmshape.assignment.sparse.scale import (CANDIDATES_PER_POINT, NEAREST_HELD_SHARE, WARM_SQUARED_CANDIDATES,
+                                                grow_and_certify, row_violators, solve_geometric)
+from swarmshape.assignment.sparse.violations import LiftedQueries
 
-__all__ = ["solve_rectangular", "extended_state"]
+__all__ = ["solve_rectangular", "DUMMY_BAND"]
 
 DUMMY_BAND = 16  # candidate columns per dummy row in the first graph
-
-
-def _scaled_rank_pairs(rows, columns):
-    """Row of rank ``r`` to the column of rank ``floor(r m / n)`` along x, y and z (injective maps)."""
-    n, m = rows.shape[0], columns.shape[0]
-    take = (np.arange(n) * m) // n
-    row_order = np.argsort(rows, axis=0, kind="stable")
-    col_order = np.argsort(columns, axis=0, kind="stable")
-    return row_order.T.reshape(-1), col_order[take].T.reshape(-1)
 
 
 def _first_map(rows, columns, optional):
@@ -94,14 +87,6 @@ def _dummy_violators(n, u, v, tol, keep, optional):
     return np.repeat(bad + n, keep), hot[spread].reshape(-1)
 
 
-def extended_state(col_of_row, n_columns):
-    """A real rows' matching completed with dummy rows on the empty columns (for warm starts)."""
-    col_of_row = np.asarray(col_of_row, dtype=np.int64)
-    empty = np.ones(n_columns, dtype=bool)
-    empty[col_of_row[col_of_row >= 0]] = False
-    return np.concatenate([col_of_row, np.nonzero(empty)[0]])
-
-
 def _coarse_solver(objective, k):
     """The coarse subproblem's solver: square when the subsample happens to be, else rectangular."""
     def solve(rows, columns):
@@ -112,9 +97,9 @@ def _coarse_solver(objective, k):
 
 def _cold_pairs(local_r, local_c, objective, k, lifted, col_term, optional):
     n, m = local_r.shape[0], local_c.shape[0]
-    near_r, near_c, kth = _knn_pairs(local_r, local_c, k)
-    norm_r, norm_c, _ = _knn_pairs(_normalised(local_r), _normalised(local_c), k)
-    rank_r, rank_c = _scaled_rank_pairs(local_r, local_c)
+    near_r, near_c, kth = knn_pairs(local_r, local_c, k)
+    norm_r, norm_c, _ = knn_pairs(normalised(local_r), normalised(local_c), k)
+    rank_r, rank_c = rank_pairs(local_r, local_c)
     first_r, first_c, missed = _first_map(local_r, local_c, optional)
     dummy_r, dummy_c = _dummy_pairs(local_r, local_c, missed, optional)
     parts_r, parts_c = [near_r, norm_r, rank_r, first_r, dummy_r], [near_c, norm_c, rank_c, first_c, dummy_c]
@@ -129,7 +114,7 @@ def _cold_pairs(local_r, local_c, objective, k, lifted, col_term, optional):
             best, _ = lifted.best(labels - col_term, k)
             parts_r.append(np.repeat(np.arange(n), best.shape[1]))
             parts_c.append(best.reshape(-1))
-    return _unique_sorted(np.concatenate(parts_r) * m + np.concatenate(parts_c)), state, kth
+    return unique_sorted(np.concatenate(parts_r) * m + np.concatenate(parts_c)), state, kth
 
 
 def _warm_pairs(local_r, local_c, squared, warm, lifted, row_term, col_term):
@@ -152,7 +137,7 @@ def _warm_pairs(local_r, local_c, squared, warm, lifted, row_term, col_term):
         kth, best = kth.reshape(n, k)[:, -1], best.reshape(n, k)
     rows = np.concatenate([np.arange(m), np.repeat(np.arange(n), best.shape[1])])
     cols = np.concatenate([col_of_row, best.reshape(-1)])
-    return _unique_sorted(rows * m + cols), (col_of_row, v), kth
+    return unique_sorted(rows * m + cols), (col_of_row, v), kth
 
 
 def solve_rectangular(rows, columns, objective, warm=None, k=CANDIDATES_PER_POINT, rtol=1e-12, limit=None,
@@ -187,41 +172,22 @@ def solve_rectangular(rows, columns, objective, warm=None, k=CANDIDATES_PER_POIN
         pairs, state, kth = _cold_pairs(local_r, local_c, objective, k, lifted, col_term, optional)
     else:
         pairs, state, kth = _warm_pairs(local_r, local_c, squared, warm, lifted, row_term, col_term)
-    if seed is not None:
-        seeded = extended_state(seed, m)
-        pairs = _unique_sorted(np.concatenate([pairs, np.arange(m) * m + seeded]))
-    stats = {"rounds": 0, "edges": 0, "augmented": 0, "added": 0}
-    for round_index in range(MAX_ROUNDS):
-        keep = min(m, VIOLATORS_PER_ROW << (round_index // 2))
-        edge_rows, edge_cols = pairs // m, pairs % m
+
+    def edge_costs(edge_rows, edge_cols):  # dummy rows' edges cost 0
         real = edge_rows < n
-        costs = np.zeros(pairs.size)
+        costs = np.zeros(edge_rows.size)
         gap = local_r[edge_rows[real]] - local_c[edge_cols[real]]
         costs[real] = np.einsum("ij,ij->i", gap, gap)
         if not squared:
             costs[real] = np.sqrt(costs[real])
-        if limit is not None:  # dummy edges (cost 0) always stay
-            pairs, edge_rows, edge_cols, costs = restrict(pairs, edge_rows, edge_cols, costs, limit)
-        solved = sparse_solve(m, edge_rows, edge_cols, costs, warm=state)
-        if solved is None:  # cannot happen: rank pairs and dummies hold a perfect matching
-            raise RuntimeError("candidate graph has no perfect matching")
-        col_of_row, v, u, augmented = solved
-        stats["rounds"] += 1
-        stats["edges"] = int(pairs.size)
-        stats["augmented"] += augmented
-        tol = rtol * max(1.0, float(np.abs(costs).max()))
-        if squared:
-            bad_r, bad_c = lifted.violators(u[:n] - row_term, v - col_term, tol, keep)
-        else:
-            bad_r, bad_c = distance_violators(local_r, local_c, u[:n], v, kth, tol, keep,
-                                              np.inf if limit is None else limit)
+        return costs
+
+    def violators(col_of_row, u, v, tol, keep, round_index):
+        real_u, real_v = (u[:n] - row_term, v - col_term) if squared else (u[:n], v)
+        bad_r, bad_c = row_violators(lifted, local_r, local_c, kth, limit, real_u, real_v, tol, keep)
         dummy_bad_r, dummy_bad_c = _dummy_violators(n, u, v, tol, keep, optional)
-        keys = np.concatenate([bad_r, dummy_bad_r]) * m + np.concatenate([bad_c, dummy_bad_c])
-        pairs = join_pairs(pairs, keys, stats)
-        if pairs is None:
-            break
-        state = (col_of_row, v)
-    else:
-        raise RuntimeError(f"no certificate after {MAX_ROUNDS} rounds")
+        return np.concatenate([bad_r, dummy_bad_r]), np.concatenate([bad_c, dummy_bad_c])
+
+    col_of_row, u, v, stats = grow_and_certify(m, pairs, state, edge_costs, violators, limit, seed, rtol)
     top = v[col_of_row[n:]].max() if m > n else v.max()
     return col_of_row[:n], u[:n] + top, v - top, (col_of_row, v), stats

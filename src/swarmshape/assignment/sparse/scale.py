@@ -1,27 +1,30 @@
 """Exact assignment at show scale: no N×M matrix, a candidate graph, a certificate over all pairs.
 
-``solve_geometric(positions, slots, objective)`` for square problems (N drones, N slots),
-objectives ``sum`` (distance) and ``sum_squared``:
+:func:`grow_and_certify` is the loop of both sparse solvers; ``solve_geometric(positions, slots,
+objective)`` is its square call (N drones, N slots), :func:`.rectangular.solve_rectangular` its
+rectangular one (dummy rows added). Objectives ``sum`` (distance) and ``sum_squared``:
 
-1. **Candidates** (O(N log N), k-d trees): each drone's ``k`` nearest slots and each slot's ``k``
-   nearest drones, both in the raw positions and after centring and scaling both sets to the same
-   RMS radius (for ``sum_squared`` the optimal matching does not change under either, and for a
-   formation far from the swarm the raw nearest neighbours all crowd onto its near side); the
-   pairs of equal rank when both sets are sorted along x, along y and along z (three perfect
-   matchings, so the graph always has one); and a warm start's previous pairs.
-2. **Solve** on those edges with the sparse Kuhn–Munkres (:mod:`.sparse_km`), warm-started
-   from the previous duals when given.
-3. **Certify over all pairs, without the matrix**: the duals must satisfy
+1. **Candidates** (O(N log N), k-d trees, :mod:`.candidates`): each drone's ``k`` nearest slots
+   and each slot's ``k`` nearest drones, both in the raw positions and after centring and scaling
+   both sets to the same RMS radius (for ``sum_squared`` the optimal matching does not change
+   under either, and for a formation far from the swarm the raw nearest neighbours all crowd onto
+   its near side); the pairs of equal rank when both sets are sorted along x, along y and along z
+   (three perfect matchings, so the graph always has one); from ``MULTISCALE_MIN`` drones the
+   edges and labels of a coarse solve (:mod:`.coarse`); and a warm start's previous pairs.
+2. **Solve** on those edges with the sparse Kuhn–Munkres (:mod:`.km`), warm-started from the
+   previous duals when given.
+3. **Certify over all pairs, without the matrix** (:mod:`.violations`): the duals must satisfy
    ``C_ij - u_i - v_j >= -tol`` for *every* pair. For ``sum_squared`` the most violated pairs of
    each drone are a nearest-neighbour query in 4-D: with ``W_j = |s̃_j|² + v_j`` (centred
    coordinates) slot ``j`` is lifted to ``(s̃_j, sqrt(max W - W_j))``, and
    ``min_j (C_ij - v_j) = min_j |p̂_i - ŝ_j|² - max W - |p̃_i|²`` (up to 4·10⁸ pairs a compiled
-   scan of all pairs is faster than that query for cold solves and is used there). For ``sum`` a row is cleared
-   by the bound ``ρ_i - u_i - max v >= -tol`` (``ρ_i``: distance to its ``k``-th nearest slot,
-   a lower bound for every slot outside its candidates); the remaining rows are checked exactly
-   against every slot in a compiled loop (O(M) memory).
-4. Violated pairs join the graph and the solve repeats (warm) until none is left: then the
-   matching is optimal over the complete graph, by LP duality.
+   scan of all pairs is faster than that query for cold solves and is used there). For ``sum`` a
+   row is cleared by the bound ``ρ_i - u_i - max v >= -tol`` (``ρ_i``: distance to its ``k``-th
+   nearest slot, a lower bound for every slot outside its candidates); the remaining rows are
+   checked exactly against every slot in a compiled loop (O(M) memory).
+4. Violated pairs (and, for square problems, the partners of each point's neighbours) join the
+   graph and the solve repeats (warm) until none is left: then the matching is optimal over the
+   complete graph, by LP duality.
 """
 
 from __future__ import annotations
@@ -29,163 +32,105 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
-from swarmshape.assignment.costs import Objective
-from swarmshape.assignment.sparse.km import sparse_solve
+from swarmshape.assignment.costs import Objective, centred_terms
+from swarmshape.assignment.sparse.candidates import (join_pairs, knn_pairs, neighbour_partner_pairs, normalised,
+                                                     rank_pairs, restrict, seed_pairs, unique_sorted)
+from swarmshape.assignment.sparse.coarse import MULTISCALE_MIN, coarse_start
 from swarmshape.assignment.sparse.keeping import held_nearest
+from swarmshape.assignment.sparse.km import sparse_solve
 from swarmshape.assignment.sparse.violations import VIOLATORS_PER_ROW, LiftedQueries, distance_violators, lifted_best
 
-__all__ = ["solve_geometric", "centred_terms", "CANDIDATES_PER_POINT"]
+__all__ = ["solve_geometric", "grow_and_certify", "row_violators", "CANDIDATES_PER_POINT", "MAX_ROUNDS",
+           "NEAREST_HELD_SHARE", "WARM_SQUARED_CANDIDATES"]
 
 CANDIDATES_PER_POINT = 8
 WARM_CANDIDATES = 4
 NEAREST_HELD_SHARE = 0.95  # restart from -|s|² labels when this share of drones holds its nearest slot
 WARM_SQUARED_CANDIDATES = 3  # measured at 16,000 drones: 2 needs a second round, 4 costs more query
 MAX_ROUNDS = 200  # pairs only ever join the graph, so the loop ends; this only bounds a pathological case
-MULTISCALE_MIN = 2000  # from this size on, a coarse solve on every COARSE_FACTOR-th point gives the start
-COARSE_FACTOR = 3  # measured: 3 gives the 16,000-drone show transition in about half the time of 8
 NEIGHBOUR_PARTNERS = 8
 
 
-def centred_terms(positions, slots):
-    """Row and column terms of ``|p_i - s_j|² = K_ij + r_i + q_j`` with ``K_ij = -2 p̃_i·s̃_j``.
+def grow_and_certify(size, pairs, state, edge_costs, violators, limit=None, seed=None, rtol=1e-12):
+    """Solve on the candidate graph, certify the duals over all pairs, add the violated pairs, repeat.
 
-    Same formulas as the dense path (``api._centred_squared``), without forming ``K``.
-    Returns ``p̃, s̃, r, q``.
+    The loop of both sparse solvers (square: :func:`solve_geometric`; rectangular, with dummy
+    rows: :func:`.rectangular.solve_rectangular`). Each round adds each row's most violated pairs,
+    twice as many every other round, so a poor first graph (a warm start far from the new optimum)
+    costs few rounds; it ends when no pair violates the duals (the matching is then optimal over
+    the complete graph, by LP duality).
+
+    Parameters
+    ----------
+    size : int — rows and columns of the (square, extended) problem; keys are ``row * size + col``
+    pairs : (E,) int64 — the first graph, sorted distinct keys
+    state : (col_of_row, v), optional — the first solve's warm start
+    edge_costs : callable ``(rows, cols) -> costs`` — the solved costs of the graph's edges
+    violators : callable ``(col_of_row, u, v, tol, keep, round_index) -> (rows, cols)`` — up to
+        ``keep`` pairs per row with ``C_ij - u_i - v_j < -tol`` over all pairs (none: certified)
+        and any other pairs that should join the graph with them
+    limit : float, optional — only edges with cost ``<= limit`` are allowed
+    seed : (n,) int, optional — a matching within ``limit`` (real rows), whose pairs join the graph
+    rtol : float — tolerance relative to the largest edge cost
+
+    Returns
+    -------
+    col_of_row, u, v : (size,) — the matching and the solved problem's labels
+    stats : dict — rounds, edges, rows augmented, pairs added by the certificate
     """
-    p_mean, s_mean = positions.mean(axis=0), slots.mean(axis=0)
-    p_c, s_c, offset = positions - p_mean, slots - s_mean, p_mean - s_mean
-    row = np.einsum("ij,ij->i", p_c, p_c) + 2.0 * p_c @ offset + offset @ offset
-    col = np.einsum("ij,ij->i", s_c, s_c) - 2.0 * s_c @ offset
-    return p_c, s_c, row, col
+    if seed is not None:
+        pairs = seed_pairs(pairs, seed, size)
+    stats = {"rounds": 0, "edges": 0, "augmented": 0, "added": 0}
+    for round_index in range(MAX_ROUNDS):
+        keep = min(size, VIOLATORS_PER_ROW << (round_index // 2))
+        rows, cols = pairs // size, pairs % size
+        costs = edge_costs(rows, cols)
+        pairs, rows, cols, costs = restrict(pairs, rows, cols, costs, limit)
+        solved = sparse_solve(size, rows, cols, costs, warm=state)
+        if solved is None:  # cannot happen: the rank pairs (and dummies) hold a perfect matching
+            raise RuntimeError("candidate graph has no perfect matching")
+        col_of_row, v, u, augmented = solved
+        stats["rounds"] += 1
+        stats["edges"] = int(pairs.size)
+        stats["augmented"] += augmented
+        tol = rtol * max(1.0, float(np.abs(costs).max()))
+        bad_rows, bad_cols = violators(col_of_row, u, v, tol, keep, round_index)
+        pairs = join_pairs(pairs, bad_rows * size + bad_cols, stats)
+        if pairs is None:
+            return col_of_row, u, v, stats
+        state = (col_of_row, v)
+    raise RuntimeError(f"no certificate after {MAX_ROUNDS} rounds")
 
 
-def _normalised(points):
-    centred = points - points.mean(axis=0)
-    radius = np.sqrt(np.einsum("ij,ij->i", centred, centred).mean())
-    return centred / max(radius, 1e-12)
-
-
-def _knn_pairs(drones, slots, k):
-    n, m = drones.shape[0], slots.shape[0]
-    k_slots, k_drones = min(k, m), min(k, n)
-    distance, near_slot = cKDTree(slots).query(drones, k=k_slots, workers=-1)
-    _, near_drone = cKDTree(drones).query(slots, k=k_drones, workers=-1)
-    rows = np.concatenate([np.repeat(np.arange(n), k_slots), near_drone.reshape(-1)])
-    cols = np.concatenate([near_slot.reshape(-1), np.repeat(np.arange(m), k_drones)])
-    return rows, cols, distance.reshape(n, k_slots)[:, -1]
-
-
-RANK_DIRECTIONS = 3
-
-
-def _rank_pairs(drones, slots):
-    """Pairs of equal rank along each of ``RANK_DIRECTIONS`` fixed directions (the axes first)."""
-    directions = np.eye(3)
-    if RANK_DIRECTIONS > 3:
-        k = np.arange(RANK_DIRECTIONS - 3)
-        z = 1 - 2 * (k + 0.5) / k.size
-        angle = k * np.pi * (3 - np.sqrt(5))
-        ring = np.sqrt(1 - z * z)
-        directions = np.vstack([directions, np.column_stack([ring * np.cos(angle), ring * np.sin(angle), z])])
-    rows = np.argsort(drones @ directions.T, axis=0, kind="stable").T.reshape(-1)
-    cols = np.argsort(slots @ directions.T, axis=0, kind="stable").T.reshape(-1)
-    return rows, cols
-
-
-def _neighbour_partner_pairs(drone_near, slot_near, col_of_row):
-    """Edges ``(i, σ(i'))`` for each drone ``i'`` near ``i`` and ``(σ⁻¹(j'), j)`` for each slot
-    ``j'`` near ``j``: the optimal map moves neighbours to neighbours, so these hold most swaps."""
-    n = col_of_row.size
-    row_of_col = np.empty(n, dtype=np.int64)
-    row_of_col[col_of_row] = np.arange(n)
-    k = drone_near.shape[1]
-    rows = np.concatenate([np.repeat(np.arange(n), k), row_of_col[slot_near].reshape(-1)])
-    cols = np.concatenate([col_of_row[drone_near].reshape(-1), np.repeat(np.arange(n), k)])
-    return rows, cols
+def row_violators(lifted, local_rows, local_columns, kth, limit, u, v, tol, keep):
+    """Violated pairs of the real rows over all columns: for squared costs by the 4-D queries of
+    ``lifted`` (``u``, ``v`` then label the centred kernel ``K``), else (``lifted`` None) for
+    distances by :func:`.violations.distance_violators`, pairs longer than ``limit`` (m) not allowed."""
+    if lifted is not None:
+        return lifted.violators(u, v, tol, keep)
+    return distance_violators(local_rows, local_columns, u, v, kth, tol, keep, np.inf if limit is None else limit)
 
 
 def _edge_costs(objective, rows, cols, positions, slots, p_c, s_c):
+    """Square problems solve ``sum_squared`` on the centred kernel, ``sum`` on the distances (m)."""
     if objective is Objective.SUM_SQUARED:
         return -2.0 * np.einsum("ij,ij->i", p_c[rows], s_c[cols])
     gap = positions[rows] - slots[cols]
     return np.sqrt(np.einsum("ij,ij->i", gap, gap))
 
 
-def _unique_sorted(keys):
-    """Sorted distinct values of an int64 array (a sort and a mask: faster than np.unique here)."""
-    keys = np.sort(keys)
-    return keys[np.concatenate(([True], keys[1:] != keys[:-1]))] if keys.size else keys
-
-
-def _not_in(keys, sorted_set):
-    """The distinct ``keys`` that are not in ``sorted_set`` (sorted distinct int64)."""
-    keys = _unique_sorted(keys)
-    at = np.searchsorted(sorted_set, keys)
-    at = np.minimum(at, max(sorted_set.size - 1, 0))
-    return keys[sorted_set[at] != keys] if sorted_set.size else keys
-
-
-def join_pairs(pairs, keys, stats):
-    """``pairs`` (sorted distinct keys) with the new ones among ``keys``, or None if none is new."""
-    new = _not_in(keys, pairs)
-    if new.size == 0:
-        return None
-    stats["added"] += int(new.size)
-    return _unique_sorted(np.concatenate([pairs, new]))
-
-
-def _objective_costs(objective, a, b):
-    gap = a - b
-    squared = np.einsum("ij,ij->i", gap, gap)
-    return squared if objective is Objective.SUM_SQUARED else np.sqrt(squared)
-
-
-def coarse_start(positions, slots, objective, k, solve=None):
-    """Initial slot labels and candidate edges from the same problem on a subsample (recursively).
-
-    Every ``COARSE_FACTOR``-th drone and slot (in their order along a fixed oblique direction, so
-    the subsample is spread out) are matched exactly first, by ``solve(drones, slots)`` (default
-    :func:`solve_geometric`; any solver returning ``col_of_row, drone labels, ...``). A fine slot
-    ``j`` then starts with the label it would have if the coarse drone ``i*`` matched to its
-    nearest coarse slot took it: ``V_j = C(i*, j) - U_i*`` (the coarse potential's tangent, exact
-    at the coarse slots), or 0 when that coarse slot stays empty (rectangular problems); and each
-    fine drone gets the ``k`` fine slots nearest the coarse partner of its nearest coarse drone as
-    candidates. With labels that already price the regions of the formation, the shortest paths of
-    the fine solve stay short. Returns ``V`` (labels of the objective's own matrix) and edges.
-    """
-    n, m = positions.shape[0], slots.shape[0]
-    direction = np.array([0.5377, 0.8012, 0.2623])
-    count_p, count_s = n // COARSE_FACTOR, m // COARSE_FACTOR
-    sub_p = np.argsort(positions @ direction, kind="stable")[::COARSE_FACTOR][:count_p]
-    sub_s = np.argsort(slots @ direction, kind="stable")[::COARSE_FACTOR][:count_s]
-    if solve is None:
-        def solve(drones, targets):
-            return solve_geometric(drones, targets, objective, k=k)
-    col_c, u_c = solve(positions[sub_p], slots[sub_s])[:2]
-    drone_of_coarse_slot = np.full(count_s, -1, dtype=np.int64)
-    drone_of_coarse_slot[col_c] = np.arange(count_p)
-    _, nearest_coarse_slot = cKDTree(slots[sub_s]).query(slots, workers=-1)
-    owner = drone_of_coarse_slot[nearest_coarse_slot]
-    owned = owner >= 0
-    labels = np.zeros(m)
-    labels[owned] = _objective_costs(objective, positions[sub_p[owner[owned]]], slots[owned]) - u_c[owner[owned]]
-    _, nearest_coarse_drone = cKDTree(positions[sub_p]).query(positions, workers=-1)
-    anchor = sub_s[col_c[nearest_coarse_drone]]
-    _, around = cKDTree(slots).query(slots[anchor], k=min(k, m), workers=-1)
-    around = around.reshape(n, -1)
-    return labels, np.repeat(np.arange(n), around.shape[1]), around.reshape(-1)
-
-
 def _cold_pairs(positions, slots, objective, p_c, s_c, col_term, k):
     """Candidate pairs (sorted keys ``i * N + j``), the start state, and each drone's k-th nearest slot distance."""
     n = positions.shape[0]
-    rows, cols, kth = _knn_pairs(positions, slots, k)
-    extra_rows, extra_cols, _ = _knn_pairs(_normalised(positions), _normalised(slots), k)
-    rank_rows, rank_cols = _rank_pairs(_normalised(positions), _normalised(slots))
+    rows, cols, kth = knn_pairs(positions, slots, k)
+    extra_rows, extra_cols, _ = knn_pairs(normalised(positions), normalised(slots), k)
+    rank_rows, rank_cols = rank_pairs(normalised(positions), normalised(slots))
     parts_r, parts_c = [rows, extra_rows, rank_rows], [cols, extra_cols, rank_cols]
     state = None
     if n >= MULTISCALE_MIN:
-        labels, coarse_rows, coarse_cols = coarse_start(positions, slots, objective, 2 * k)
+        def solve(drones, targets):  # the subsample of a square problem is square
+            return solve_geometric(drones, targets, objective, k=2 * k)
+        labels, coarse_rows, coarse_cols = coarse_start(positions, slots, objective, 2 * k, solve)
         parts_r.append(coarse_rows)
         parts_c.append(coarse_cols)
         squared = objective is Objective.SUM_SQUARED
@@ -194,7 +139,7 @@ def _cold_pairs(positions, slots, objective, p_c, s_c, col_term, k):
             best, _ = lifted_best(p_c, s_c, state[1], k, scan=True)
             parts_r.append(np.repeat(np.arange(n), best.shape[1]))
             parts_c.append(best.reshape(-1))
-    return _unique_sorted(np.concatenate(parts_r) * n + np.concatenate(parts_c)), state, kth
+    return unique_sorted(np.concatenate(parts_r) * n + np.concatenate(parts_c)), state, kth
 
 
 def _warm_pairs(positions, slots, objective, p_c, s_c, warm, lifted):
@@ -224,19 +169,26 @@ def _warm_pairs(positions, slots, objective, p_c, s_c, warm, lifted):
         rows.append(np.repeat(np.arange(n), best.shape[1]))
         cols.append(best.reshape(-1))
     else:  # distance costs have no 4-D query: the cold graph's neighbours and rank pairs instead
-        near_rows, near_cols, kth = _knn_pairs(positions, slots, k)
-        extra_rows, extra_cols, _ = _knn_pairs(_normalised(positions), _normalised(slots), k)
+        near_rows, near_cols, kth = knn_pairs(positions, slots, k)
+        extra_rows, extra_cols, _ = knn_pairs(normalised(positions), normalised(slots), k)
         rows += [near_rows, extra_rows]
         cols += [near_cols, extra_cols]
-    return _unique_sorted(np.concatenate(rows) * n + np.concatenate(cols)), (col_of_row, v), kth
+    return unique_sorted(np.concatenate(rows) * n + np.concatenate(cols)), (col_of_row, v), kth
 
 
-def restrict(pairs, rows, cols, costs, limit):
-    """The edges no longer than ``limit`` (all of them when ``limit`` is None)."""
-    if limit is None:
-        return pairs, rows, cols, costs
-    allowed = costs <= limit
-    return pairs[allowed], rows[allowed], cols[allowed], costs[allowed]
+class _NeighbourPartners:
+    """Square problems: after the certificate, the partners of each point's neighbours in the last
+    matching join the graph too (the drones' and slots' neighbour lists found once, when first needed)."""
+
+    def __init__(self, positions, slots):
+        self.positions, self.slots, self.near = positions, slots, None
+
+    def pairs(self, col_of_row):
+        if self.near is None:
+            kn = min(NEIGHBOUR_PARTNERS + 1, self.positions.shape[0])
+            self.near = (cKDTree(self.positions).query(self.positions, k=kn)[1][:, 1:],
+                         cKDTree(self.slots).query(self.slots, k=kn)[1][:, 1:])
+        return neighbour_partner_pairs(self.near[0], self.near[1], col_of_row)
 
 
 def solve_geometric(positions, slots, objective, warm=None, k=CANDIDATES_PER_POINT, rtol=1e-12, limit=None,
@@ -259,7 +211,6 @@ def solve_geometric(positions, slots, objective, warm=None, k=CANDIDATES_PER_POI
     solver_slot_duals : (N,) — labels of the form solved (the centred kernel for ``sum_squared``), for warm starts
     stats : dict — rounds, edges, rows augmented, pairs added by the certificate
     """
-    n = positions.shape[0]
     squared = objective is Objective.SUM_SQUARED
     p_c, s_c, row_term, col_term = centred_terms(positions, slots)
     lifted = LiftedQueries(p_c, s_c, scan=warm is None)
@@ -267,48 +218,23 @@ def solve_geometric(positions, slots, objective, warm=None, k=CANDIDATES_PER_POI
         pairs, state, kth = _cold_pairs(positions, slots, objective, p_c, s_c, col_term, k)
     else:
         pairs, state, kth = _warm_pairs(positions, slots, objective, p_c, s_c, warm, lifted)
-    if seed is not None:
-        pairs = _unique_sorted(np.concatenate([pairs, np.arange(n) * n + np.asarray(seed, np.int64)]))
-    stats = {"rounds": 0, "edges": 0, "augmented": 0, "added": 0}
     origin = slots.mean(axis=0)
-    drone_near = slot_near = None
     local_p, local_s = positions - origin, slots - origin
-    for round_index in range(MAX_ROUNDS):
-        # each round adds the most violated pairs of each row; twice as many every other round, so
-        # a poor first graph (a warm start far from the new optimum) costs few rounds
-        keep = min(n, VIOLATORS_PER_ROW << (round_index // 2))
-        rows, cols = pairs // n, pairs % n
-        costs = _edge_costs(objective, rows, cols, positions, slots, p_c, s_c)
-        pairs, rows, cols, costs = restrict(pairs, rows, cols, costs, limit)
-        solved = sparse_solve(n, rows, cols, costs, warm=state)
-        if solved is None:  # cannot happen: the rank pairs are perfect matchings
-            raise RuntimeError("candidate graph has no perfect matching")
-        col_of_row, v, u, augmented = solved
-        stats["rounds"] += 1
-        stats["edges"] = int(pairs.size)
-        stats["augmented"] += augmented
-        scale = max(1.0, float(np.abs(costs).max()))
-        tol = rtol * scale
-        if squared:
-            bad_rows, bad_cols = lifted.violators(u, v, tol, keep)
-        else:
-            bad_rows, bad_cols = distance_violators(local_p, local_s, u, v, kth, tol, keep,
-                                                    np.inf if limit is None else limit)
-        if bad_rows.size == 0:
-            break
-        if NEIGHBOUR_PARTNERS and (warm is None or not squared or round_index >= 1):
-            if drone_near is None:
-                kn = min(NEIGHBOUR_PARTNERS + 1, n)
-                drone_near = cKDTree(positions).query(positions, k=kn)[1][:, 1:]
-                slot_near = cKDTree(slots).query(slots, k=kn)[1][:, 1:]
-            more_rows, more_cols = _neighbour_partner_pairs(drone_near, slot_near, col_of_row)
-            bad_rows, bad_cols = np.concatenate([bad_rows, more_rows]), np.concatenate([bad_cols, more_cols])
-        pairs = join_pairs(pairs, bad_rows * n + bad_cols, stats)
-        if pairs is None:
-            break
-        state = (col_of_row, v)
-    else:
-        raise RuntimeError(f"no certificate after {MAX_ROUNDS} rounds")
+    partners = _NeighbourPartners(positions, slots)
+
+    def violators(col_of_row, u, v, tol, keep, round_index):
+        bad_rows, bad_cols = row_violators(lifted if squared else None, local_p, local_s, kth, limit, u, v, tol,
+                                           keep)
+        if bad_rows.size == 0 or not NEIGHBOUR_PARTNERS or (warm is not None and squared and round_index < 1):
+            return bad_rows, bad_cols
+        more_rows, more_cols = partners.pairs(col_of_row)
+        return np.concatenate([bad_rows, more_rows]), np.concatenate([bad_cols, more_cols])
+
+    def edge_costs(rows, cols):
+        return _edge_costs(objective, rows, cols, positions, slots, p_c, s_c)
+
+    col_of_row, u, v, stats = grow_and_certify(positions.shape[0], pairs, state, edge_costs, violators, limit,
+                                               seed, rtol)
     if squared:
         return col_of_row, u + row_term, v + col_term, v, stats
     return col_of_row, u, v, v, stats
