@@ -1,7 +1,7 @@
 """Fingerprint the assignment engine's results, to prove a refactor of it changed no bit.
 
     PYTHONPATH=<old tree>/src python benchmarks/assignment_fingerprint.py --write /tmp/assignment_baseline.json
-    python benchmarks/assignment_fingerprint.py --check /tmp/assignment_baseline.json
+    python benchmarks/assignment_fingerprint.py --check benchmarks/assignment_fingerprint.json   # the committed baseline
 
 For a fixed set of seeded problems it runs :func:`swarmshape.assign` (and :func:`~swarmshape.verify`,
 :func:`~swarmshape.verify_points`, :func:`~swarmshape.linear_sum_assignment`) and hashes (SHA-256 of the
