@@ -219,8 +219,12 @@ def coarse_cases(record: Recorder):
 def direct_cases(record: Recorder):
     """The sparse solvers themselves, with their round statistics."""
     from swarmshape.assignment.costs import Objective
-    from swarmshape.assignment.sparse.rectangular import solve_rectangular
-    from swarmshape.assignment.sparse.scale import solve_geometric
+    try:
+        from swarmshape.assignment.sparse.rectangular import solve_rectangular
+        from swarmshape.assignment.sparse.scale import solve_geometric
+    except ImportError:  # a tree from before the sub-package layout (for --write on the old code)
+        from swarmshape.assignment.rectangular import solve_rectangular
+        from swarmshape.assignment.scale import solve_geometric
 
     rng = np.random.default_rng(3)
     for objective in (Objective.SUM, Objective.SUM_SQUARED):

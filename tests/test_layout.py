@@ -139,3 +139,13 @@ def test_faults_stage_returns_a_new_fleet_and_leaves_its_input_alone():
     assert promoted.fleet.leader == 2  # the alive drone closest to the lost leader's last position
     assert promoted.fleet.followers().tolist() == [1, 4]
     assert promoted.records[0]["new_leader"] == 2 and promoted.records[0]["time_without_leader_s"] == 0.5
+
+
+def test_an_old_path_leaves_the_new_module_its_own_spec():
+    import importlib.resources
+
+    import swarmshape.viewer  # noqa: F401  (the old path, loaded first)
+    import swarmshape.viz.viewer as viewer
+
+    assert viewer.__spec__.name == "swarmshape.viz.viewer" and viewer.__spec__.submodule_search_locations
+    assert (importlib.resources.files("swarmshape.viz.viewer") / "template.html").is_file()

@@ -2,6 +2,8 @@
 ``swarmshape.formations``, ...), kept importable: each old path is the new module itself, so
 ``from swarmshape.scenario import resolve_scenario`` and ``import swarmshape.simulation`` keep
 working. New code imports from the sub-packages (``from swarmshape.model import resolve_scenario``).
+What an old module only imported from elsewhere (``swarmshape.simulation.VehicleParams``) is not kept;
+the stages of ``swarmshape.stages`` take their inputs explicitly now, with new signatures.
 """
 
 from __future__ import annotations
@@ -30,7 +32,7 @@ MOVED = {
     "swarmshape.separation": "swarmshape.safety.separation",
     "swarmshape.transitions": "swarmshape.safety.capt",
     "swarmshape.reactive": "swarmshape.safety.reactive",
-    "swarmshape.report": "swarmshape.safety.report",
+    "swarmshape.report": "swarmshape.cli.check",
     "swarmshape.metrics": "swarmshape.analysis.metrics",
     "swarmshape.exports": "swarmshape.shows.skybrush",
     "swarmshape.crazyflie": "swarmshape.shows.crazyflie",
@@ -43,6 +45,15 @@ MOVED = {
     "swarmshape.planning_command": "swarmshape.cli.serve",
     "swarmshape.sweep.command": "swarmshape.cli.sweep",
     "swarmshape.sweep.stats": "swarmshape.analysis.sweep_stats",
+    "swarmshape.assignment.km": "swarmshape.assignment.dense.km",
+    "swarmshape.assignment.lsa": "swarmshape.assignment.dense.lsa",
+    "swarmshape.assignment.bottleneck": "swarmshape.assignment.dense.bottleneck",
+    "swarmshape.assignment.scale": "swarmshape.assignment.sparse.scale",
+    "swarmshape.assignment.sparse_km": "swarmshape.assignment.sparse.km",
+    "swarmshape.assignment.rectangular": "swarmshape.assignment.sparse.rectangular",
+    "swarmshape.assignment.bottleneck_scale": "swarmshape.assignment.sparse.bottleneck",
+    "swarmshape.assignment.keeping": "swarmshape.assignment.sparse.keeping",
+    "swarmshape.assignment.violations": "swarmshape.assignment.sparse.violations",
 }
 
 
@@ -55,10 +66,14 @@ class _Alias(importlib.abc.MetaPathFinder, importlib.abc.Loader):
         return importlib.util.spec_from_loader(fullname, self)
 
     def create_module(self, spec):
-        return importlib.import_module(MOVED[spec.name])
+        module = importlib.import_module(MOVED[spec.name])
+        self._specs = getattr(self, "_specs", {})
+        self._specs[spec.name] = module.__spec__  # importlib overwrites it with the alias's spec
+        return module
 
     def exec_module(self, module):
-        """Nothing to run: the new module is already executed."""
+        """Nothing to run (the new module is already executed): give it back its own spec."""
+        module.__spec__ = self._specs.pop(module.__spec__.name)
 
 
 def install() -> None:

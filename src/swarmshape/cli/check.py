@@ -11,7 +11,7 @@ from pathlib import Path
 
 from swarmshape.safety import format_safety
 
-__all__ = ["add_parsers", "check_report"]
+__all__ = ["add_parsers", "check_report", "format_safety"]
 
 
 def check_report(out_dir: Path) -> int:

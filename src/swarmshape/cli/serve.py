@@ -59,8 +59,7 @@ def run_plan_transition(args) -> int:
     except ValueError as error:
         print(f"swarmshape: plan-transition: {error}", file=sys.stderr)
         return 2
-    text = json.dumps({"version": 1, "start_times": plan.start_times_s, "durations": plan.durations_s,
-                       "mapping": plan.mapping, "clearance": plan.clearance_m, "certified": plan.certified}) + "\n"
+    text = json.dumps(plan.to_wire(), allow_nan=False) + "\n"
     if args.out is None:
         sys.stdout.write(text)
     else:

@@ -9,6 +9,10 @@ __all__ = ["add_parsers", "view", "animate", "formations"]
 
 
 def add_parsers(sub) -> None:
+    forms = sub.add_parser("formations", help="draw every formation template to a PNG")
+    forms.add_argument("--out", type=Path, default=Path("runs/formations.png"))
+    forms.add_argument("--slots", type=int, default=119)
+    forms.set_defaults(handler=formations)
     view_parser = sub.add_parser("view", help="write RUN_DIR/viewer.html: the run in 3-D in any browser, offline")
     view_parser.add_argument("run_dir", type=Path, help="a run's output folder")
     view_parser.add_argument("--out", type=Path, default=None, help="where to write the page (default RUN_DIR/viewer.html)")
@@ -21,10 +25,6 @@ def add_parsers(sub) -> None:
     animate_parser.add_argument("--speed", type=float, default=1.0, help="simulated seconds per video second (default 1)")
     animate_parser.add_argument("--quiet", action="store_true", help="no progress bar")
     animate_parser.set_defaults(handler=animate)
-    forms = sub.add_parser("formations", help="draw every formation template to a PNG")
-    forms.add_argument("--out", type=Path, default=Path("runs/formations.png"))
-    forms.add_argument("--slots", type=int, default=119)
-    forms.set_defaults(handler=formations)
 
 
 def formations(args) -> int:

@@ -6,11 +6,11 @@ Core package: no printing, no plotting, no files.
 
 from swarmshape.safety.capt import (PARKING_SPACING, SafeTransition, leader_clearance, parking_offsets,
                                     plan_safe_transition)
-from swarmshape.safety.monitor import SafetyLimits, SafetyMonitor
+from swarmshape.safety.monitor import MAX_INTERVAL_STEPS, PDIST_MAX_DRONES, SafetyLimits, SafetyMonitor
 from swarmshape.safety.reactive import reactive_separation
 from swarmshape.safety.report import format_safety
 from swarmshape.safety.separation import excursion_bound, interval_closest
 
 __all__ = ["PARKING_SPACING", "SafeTransition", "leader_clearance", "parking_offsets", "plan_safe_transition",
-           "SafetyLimits", "SafetyMonitor", "reactive_separation", "format_safety", "excursion_bound",
+           "MAX_INTERVAL_STEPS", "PDIST_MAX_DRONES", "SafetyLimits", "SafetyMonitor", "reactive_separation", "format_safety", "excursion_bound",
            "interval_closest"]

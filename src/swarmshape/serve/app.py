@@ -34,7 +34,8 @@ from typing import Annotated, Literal, Optional
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
-__all__ = ["create_app", "run_server", "MAX_POINTS", "MAX_BODY_BYTES", "API_VERSION"]
+__all__ = ["create_app", "run_server", "MAX_POINTS", "MAX_BODY_BYTES", "API_VERSION", "BadRequest", "MatchPointsRequest",
+           "PlanTransitionRequest"]
 
 MAX_POINTS = 20_000
 MAX_BODY_BYTES = 64 * 1024 * 1024
@@ -112,11 +113,6 @@ def _parse(model, data):
         raise BadRequest(_one_line(error)) from None
 
 
-def _plain(value):
-    """JSON has no inf: an unbounded clearance (fewer than two drones) is null."""
-    return None if isinstance(value, float) and not math.isfinite(value) else value
-
-
 def create_app():
     """The ASGI application (Starlette)."""
     from starlette.applications import Starlette
@@ -140,8 +136,7 @@ def create_app():
             result = await run_in_threadpool(match_points, body.source, body.target, body.radius)
         except ValueError as error:
             raise BadRequest(str(error)) from None
-        return JSONResponse({"version": 1, "mapping": result.mapping, "clearance": _plain(result.clearance_m),
-                             "certified": result.certified})
+        return JSONResponse(result.to_wire())
 
     async def transition(request):
         body = _parse(PlanTransitionRequest, await _json_body(request))
@@ -154,9 +149,7 @@ def create_app():
                                         transition_method=body.transition_method))
         except ValueError as error:
             raise BadRequest(str(error)) from None
-        return JSONResponse({"version": 1, "start_times": plan.start_times_s, "durations": plan.durations_s,
-                             "mapping": plan.mapping, "clearance": _plain(plan.clearance_m),
-                             "certified": plan.certified})
+        return JSONResponse(plan.to_wire())
 
     async def not_provided(request):
         path = request.path_params.get("path", "")

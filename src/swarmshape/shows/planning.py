@@ -43,6 +43,12 @@ class MatchResult:
     certified: bool  # verify_points proved the matching optimal over all pairs
     total_squared_m2: float
 
+    def to_wire(self) -> dict:
+        """The ``match-points`` answer as Skybrush Studio reads it (an unbounded clearance is null),
+        plus ``certified``."""
+        return {"version": 1, "mapping": self.mapping, "clearance": _finite_or_none(self.clearance_m),
+                "certified": self.certified}
+
 
 @dataclass(frozen=True)
 class TransitionPlan:
@@ -51,6 +57,17 @@ class TransitionPlan:
     mapping: list
     clearance_m: float
     certified: bool
+
+    def to_wire(self) -> dict:
+        """The ``plan-transition`` answer as Skybrush Studio reads it (an unbounded clearance is null),
+        plus ``certified``."""
+        return {"version": 1, "start_times": self.start_times_s, "durations": self.durations_s,
+                "mapping": self.mapping, "clearance": _finite_or_none(self.clearance_m), "certified": self.certified}
+
+
+def _finite_or_none(value: float):
+    """JSON has no inf: an unbounded clearance (fewer than two drones) is None."""
+    return value if math.isfinite(value) else None
 
 
 @njit(cache=True, parallel=True)
