@@ -34,7 +34,8 @@ WINDOW_S = (15.0, 50.0)  # after the initial assembly (10.4 s without faults), l
 
 
 def measure(overrides):
-    result = simulate(resolve_scenario("exp1", ["duration_s=50.0"] + overrides))
+    # the paper's vehicle (no thrust cone): assembled by t = 15 s, so the deceleration shows the link's effect
+    result = simulate(resolve_scenario("exp1", ["duration_s=50.0", "dynamics.thrust_cone=false"] + overrides))
     frames = (result.time >= WINDOW_S[0]) & (result.time <= WINDOW_S[1])
     distance = np.linalg.norm(slot_error(result)[frames], axis=2)
     distance = distance[~np.isnan(distance)]

@@ -64,6 +64,7 @@ def scenario(n, start, target, transition, seed):
         "record_period_s": 0.2, "tolerance_m": 1.0, "safety_distance_m": SAFETY_M, "formation": "start",
         "swarm": {"n_drones": n + 1, "initial": "formation", "initial_spread_m": 0.0},
         "vehicle": {"max_accel_mps2": 20.0, "max_speed_mps": 200.0},
+        "dynamics": {"thrust_cone": False},  # the unconstrained point mass: CAPT's perfect-tracking setting
         "leader": {"start_m": [0.0, 0.0, 500.0], "start_speed_mps": 50.0, "target_m": [5000.0, 0.0, 500.0],
                    "target_speed_mps": 50.0, "arrival_s": 100.0},  # 5 km in 100 s: a constant 50 m/s
         "assignment": {"objective": "sum_squared" if transition == "safe" else "sum", "policy": "on_change",

@@ -1,6 +1,6 @@
 """The paper's thrust law vs our braking law on Experiment 1, same a_max, side by side.
 
-Run:  python benchmarks/compare_control_laws.py [--scenario exp1]
+Run:  python benchmarks/compare_control_laws.py [--scenario exp1] [--set dynamics.thrust_cone=false]
 
 For each law, with KM at every control step (the paper's loop) and only at t = 0 (``on_change``,
 which isolates the control law from slot swaps): assembly time (every follower within tolerance for good), follower 1's per-axis
@@ -18,7 +18,7 @@ import numpy as np
 
 from swarmshape.analysis.metrics import slot_error
 from swarmshape.model import resolve_scenario
-from swarmshape.sim.loop import simulate
+from swarmshape.sim import simulate
 
 
 def overshoot_m(result) -> float:
@@ -38,11 +38,14 @@ def overshoot_m(result) -> float:
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--scenario", default="exp1")
+    parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                        help="an override for every run, e.g. dynamics.thrust_cone=false (the paper's vehicle)")
     args = parser.parse_args(argv)
     print(f"{'law':<8} {'KM policy':<11} {'assembled s':>11} {'follower 1 conv. x/y/z s':>25} {'overshoot m':>12} "
           f"{'min sep m':>10} {'total path km':>14}")
     for policy, law in [(p, l) for p in ("every_step", "on_change") for l in ("paper", "braking")]:
-        result = simulate(resolve_scenario(args.scenario, [f"control.law='{law}'", f"assignment.policy='{policy}'"]))
+        result = simulate(resolve_scenario(args.scenario, args.overrides + [f"control.law='{law}'",
+                                                                             f"assignment.policy='{policy}'"]))
         s = result.summary()
         assembled = s["phases"][0]["assembled_s"]
         conv = "/".join("-" if c is None else f"{c:.1f}" for c in s["tracked_follower"]["convergence_s"])

@@ -9,7 +9,9 @@ its histories to ``trajectories.h5`` (the library's rule from 2,000 drones); als
 transitions and ``show16k`` at 400 drones for 12 s (a safe transition, keeping by squared distance). For each it hashes (SHA-256)
 every array of ``trajectories.npz`` / ``trajectories.h5`` and of the tidy table (CSV bytes, or the Parquet
 columns), and ``summary.json`` without the wall-clock fields (``wall_time_s``, ``assignment_solve_ms``).
-``--check`` exits 1 naming every output that differs.
+``--check`` exits 1 naming every output that differs (outputs the baseline does not have are listed, not
+compared). ``--set KEY=VALUE`` adds an override to every run: ``--set dynamics.thrust_cone=false`` checks
+that the model from before the thrust cone is still there bit for bit.
 """
 
 from __future__ import annotations
@@ -71,14 +73,15 @@ def fingerprint(out: Path) -> dict:
     return prints
 
 
-def run_all() -> dict:
+def run_all(extra_sets=()) -> dict:
     from swarmshape.cli import main
 
     prints = {}
+    extra = [item for key_value in extra_sets for item in ("--set", key_value)]
     with tempfile.TemporaryDirectory() as tmp:
         for name, args in RUNS.items():
             out = Path(tmp) / name
-            status = main(["run", *args, "--out", str(out), "--quiet", "--no-figures"])
+            status = main(["run", *args, *extra, "--out", str(out), "--quiet", "--no-figures"])
             if status != 0:
                 raise SystemExit(f"{name}: swarmshape run exited {status}")
             prints[name] = fingerprint(out)
@@ -91,19 +94,24 @@ def main() -> int:
     group = parser.add_mutually_exclusive_group(required=True)
     group.add_argument("--write", type=Path, help="write the fingerprints to this JSON file")
     group.add_argument("--check", type=Path, help="compare with the fingerprints in this JSON file")
+    parser.add_argument("--set", dest="extra_sets", action="append", default=[], metavar="KEY=VALUE",
+                        help="an override for every run (e.g. dynamics.thrust_cone=false: the model before the cone)")
     args = parser.parse_args()
-    prints = run_all()
+    prints = run_all(args.extra_sets)
     if args.write:
         args.write.write_text(json.dumps(prints, indent=1, sort_keys=True) + "\n")
         print(f"wrote {args.write}")
         return 0
     expected = json.loads(args.check.read_text())
-    differ = [f"{run}/{output}" for run in sorted(set(expected) | set(prints))
-              for output in sorted(set(expected.get(run, {})) | set(prints.get(run, {})))
-              if expected.get(run, {}).get(output) != prints.get(run, {}).get(output)]
+    differ = [f"{run}/{output}" for run in sorted(expected) for output in sorted(expected[run])
+              if expected[run][output] != prints.get(run, {}).get(output)]
+    added = [f"{run}/{output}" for run in sorted(prints) for output in sorted(prints[run])
+             if output not in expected.get(run, {})]
     for item in differ:
         print(f"differs: {item}")
-    count = sum(len(v) for v in prints.values())
+    for item in added:
+        print(f"new output (not in the baseline, not compared): {item}")
+    count = sum(len(v) for v in expected.values())
     print(f"{count - len(differ)} of {count} outputs bit-identical" if not differ else f"{len(differ)} outputs differ")
     return 1 if differ else 0
 

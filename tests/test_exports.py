@@ -1,12 +1,17 @@
 """Exports (Skybrush CSV, Crazyswarm2 polynomials, tables) and the Skybrush import."""
 
+import re
 import zipfile
 
 import numpy as np
 import pytest
 
 from swarmshape.cli import main
-from swarmshape.shows.crazyflie import HEADER, Poly7Fit, evaluate, fit_poly7
+from swarmshape.model import GRAVITY_MPS2
+from swarmshape.shows.crazyflie import (HEADER, Poly7Fit, derivative_peaks, derivative_samples, evaluate, fit_poly7,
+                                        piece_grid)
+from swarmshape.shows.crazyswarm2 import (CRAZYFLIE_LIMITS, CrazyflieLimitError, CrazyflieLimits, check_flights,
+                                          export_crazyswarm2)
 from swarmshape.shows.skybrush import SKYBRUSH_HEADER, SkybrushFormatError, read_skybrush, skybrush_keyframe
 from swarmshape.io.runs import load_run
 
@@ -101,21 +106,189 @@ def test_hand_written_polynomial_row_evaluates_as_the_crazyflie_would():
     assert HEADER.split(",")[:3] == ["Duration", "x^0", "x^1"] and HEADER.split(",")[-1] == "yaw^7"
 
 
+def _room_reference(run):
+    """The run's floor centre (x, y of the bounding box's centre, its lowest z), every position and slot."""
+    points = np.concatenate([np.asarray(run.position).reshape(-1, 3), np.asarray(run.slot_position).reshape(-1, 3)])
+    points = points[np.isfinite(points).all(axis=1)]
+    low, high = points.min(axis=0), points.max(axis=0)
+    return np.array([(low[0] + high[0]) / 2, (low[1] + high[1]) / 2, low[2]])
+
+
+def _read_fit(path):
+    rows = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+    return Poly7Fit(rows[:, 0], rows[:, 1:25].reshape(-1, 3, 8), 0.0)
+
+
 def test_crazyswarm2_export_scales_into_a_room(run_dir, tmp_path):
     out = tmp_path / "cf"
     assert main(["export", str(run_dir), "--format", "crazyswarm2", "--out", str(out), "--scale", "0.002",
-                 "--origin", "0,0,0.3", "--max-deviation", "0.02"]) == 0
+                 "--origin", "0,0,0.3", "--max-deviation", "0.02", "--force"]) == 0  # 1:500 collides: forced
     files = sorted(out.glob("cf_*.csv"))
     assert len(files) == 20
     rows = np.loadtxt(files[5], delimiter=",", skiprows=1, ndmin=2)
     assert rows.shape[1] == 33 and files[5].read_text().splitlines()[0] == HEADER
-    fit = Poly7Fit(rows[:, 0], rows[:, 1:25].reshape(-1, 3, 8), 0.0)
     run = load_run(run_dir)
-    scaled = evaluate(fit, run.time - run.time[0])
-    assert np.ptp(scaled[:, 2]) < 10 and scaled[:, 2].min() >= 0.3 - 0.02  # room-sized, above the floor
-    reference = np.asarray(run.position[:, 5])
-    ratio = np.ptp(scaled, axis=0) / np.maximum(np.ptp(reference, axis=0), 1e-9)
-    np.testing.assert_allclose(ratio[np.ptp(reference, axis=0) > 1], 0.002, rtol=0.05)
+    reference = _room_reference(run)
+    for drone in (0, 5, 19):  # every sample within the deviation of origin + scale (p - floor centre)
+        scaled = evaluate(_read_fit(files[drone]), run.time - run.time[0])
+        expected = np.array([0.0, 0.0, 0.3]) + 0.002 * (np.asarray(run.position[:, drone]) - reference)
+        assert np.linalg.norm(scaled - expected, axis=1).max() <= 0.02 + 1e-9
+    scaled = evaluate(_read_fit(files[5]), run.time - run.time[0])
+    assert scaled[:, 2].min() >= 0.3 - 0.02  # above the floor
+    # the extent scales by 1:500 on every axis, to within the deviation at both ends
+    np.testing.assert_allclose(np.ptp(scaled, axis=0), 0.002 * np.ptp(np.asarray(run.position[:, 5]), axis=0),
+                               rtol=0, atol=2 * 0.02)
+
+
+def test_crazyswarm2_refuses_exp2_at_1_to_1000_naming_the_collision(run_dir, tmp_path, capsys):
+    """The issue's example: Experiment 2 keeps its closest approach scaled by 1:1000, a certain
+    collision for Crazyflies; nothing is written unless --force."""
+    out = tmp_path / "cf"
+    arguments = ["export", str(run_dir), "--format", "crazyswarm2", "--out", str(out), "--scale", "0.001",
+                 "--origin", "0,0,0.5"]
+    assert main(arguments) == 1
+    error = capsys.readouterr().err
+    assert error.startswith("swarmshape: export: nothing written:") and "--force" in error
+    collision = [line.strip() for line in error.splitlines() if line.strip().startswith("collision:")]
+    assert len(collision) == 1
+    assert re.match(r"collision: \d+ pairs of drones; drones \d+ and \d+ at \d+\.\d\d s \(\d[\d.]* (mm|cm) apart, "
+                    r"their ellipsoids need \d[\d.]* (cm|m)\)", collision[0]), collision[0]
+    assert "scaled show: closest approach " in error  # its figure: the library test below
+    assert not out.exists()  # nothing half-written
+    assert main(arguments + ["--force"]) == 0
+    printed = capsys.readouterr().out
+    assert len(list(out.glob("cf_*.csv"))) == 20 and "written with --force, although it breaks collision" in printed
+
+
+def test_crazyswarm2_library_gives_the_cli_report_and_the_closest_approach_of_the_run(run_dir, tmp_path, capsys):
+    run = load_run(run_dir)
+    with pytest.raises(CrazyflieLimitError) as refused:
+        export_crazyswarm2(run, tmp_path / "lib", scale=0.001, origin=(0, 0, 0.5), max_deviation_m=0.05)
+    report = refused.value.report
+    assert not report.written and not (tmp_path / "lib").exists()
+    check = report.check
+    assert [v.kind for v in check.violations] == ["collision"] and not check.flyable
+    assert check.closest.clearance < 0.5 and check.closest.required_m >= 0.6
+    assert check.violations[0].worst[0].drones == check.closest.drones
+    # with round ellipsoids the metric is the distance: the simulation's own closest approach (its
+    # 10 ms steps), scaled, is what the polynomials reach, to within their deviation
+    with pytest.raises(CrazyflieLimitError) as round_refused:
+        export_crazyswarm2(run, tmp_path / "lib", scale=0.001, origin=(0, 0, 0.5),
+                           limits=CrazyflieLimits(ellipsoid_radii_m=(0.3, 0.3, 0.3)))
+    closest = round_refused.value.report.check.closest
+    assert closest.required_m == pytest.approx(0.6)
+    assert abs(closest.distance_m - 0.001 * run.summary["min_separation_m"]) <= 2 * report.max_deviation_m
+    assert abs(closest.time_s - run.summary["min_separation_at_s"]) <= 0.05
+    assert check.speed.value == pytest.approx(0.001 * np.linalg.norm(np.asarray(run.velocity), axis=2).max(), rel=0.02)
+    capsys.readouterr()
+    assert main(["export", str(run_dir), "--format", "crazyswarm2", "--out", str(tmp_path / "lib"), "--scale", "0.001",
+                 "--origin", "0,0,0.5"]) == 1
+    assert [line.strip() for line in capsys.readouterr().err.splitlines()[1:]] == (
+        [v.describe() for v in check.violations] + report.lines()[1:])  # the refusal, as the library has it
+    forced = export_crazyswarm2(run, tmp_path / "lib", scale=0.001, origin=(0, 0, 0.5), force=True)
+    assert forced.written and forced.check == check and len(list((tmp_path / "lib").glob("cf_*.csv"))) == 20
+    assert main(["export", str(run_dir), "--format", "crazyswarm2", "--out", str(tmp_path / "cli"), "--scale", "0.001",
+                 "--origin", "0,0,0.5", "--force"]) == 0
+    printed = capsys.readouterr().out.splitlines()
+    assert printed[1:3] == forced.lines()[1:3] and printed[0] == forced.lines()[0].replace("/lib", "/cli")
+    assert printed[3] == "written with --force, although it breaks " + check.violations[0].describe()
+    for name in ("cf_000.csv", "cf_013.csv"):
+        assert (tmp_path / "lib" / name).read_text() == (tmp_path / "cli" / name).read_text()
+
+
+def _write_run(path, time, position, velocity):
+    """A run folder in the layout swarmshape run writes (summary.json, trajectories.npz)."""
+    import json
+
+    path.mkdir()
+    (path / "summary.json").write_text(json.dumps({"scenario": "hand-written"}))
+    n_frames, n_drones = position.shape[:2]
+    np.savez(path / "trajectories.npz", time_s=time, position_m=position, velocity_mps=velocity,
+             slot_position_m=position, slot_of=np.tile(np.arange(n_drones), (n_frames, 1)),
+             alive=np.ones((n_frames, n_drones), bool), leader_id=np.zeros(n_frames, int),
+             formation_index=np.zeros(n_frames, int), formation_names=np.array(["grid"]))
+
+
+def _slow_grid_run(path):
+    """Nine drones on a 4 m grid at 20 m, the whole grid circling 4 m round at 1.6 m/s for 10 s."""
+    time = np.arange(0, 10.001, 0.1)
+    grid = np.stack(np.meshgrid([-4.0, 0.0, 4.0], [-4.0, 0.0, 4.0], [20.0]), axis=-1).reshape(-1, 3)
+    angle = 0.4 * time
+    centre = np.stack([4 * np.cos(angle), 4 * np.sin(angle), np.zeros_like(time)], axis=1)
+    drift = np.stack([-1.6 * np.sin(angle), 1.6 * np.cos(angle), np.zeros_like(time)], axis=1)
+    _write_run(path, time, grid[None] + centre[:, None], np.repeat(drift[:, None], 9, axis=1))
+
+
+def test_crazyswarm2_writes_a_slow_well_spaced_show_and_reports_its_margins(tmp_path, capsys):
+    _slow_grid_run(tmp_path / "run")
+    out = tmp_path / "cf"
+    arguments = ["export", str(tmp_path / "run"), "--format", "crazyswarm2", "--out", str(out), "--scale", "0.25",
+                 "--origin", "0,0,0.5", "--max-deviation", "0.01"]
+    assert main(arguments) == 0  # 1 m apart (ellipsoids need 0.6 m), 0.4 m/s, 0.16 m/s²
+    printed = capsys.readouterr().out
+    assert len(list(out.glob("cf_*.csv"))) == 9 and "breaks" not in printed
+    report = export_crazyswarm2(load_run(tmp_path / "run"), tmp_path / "again", scale=0.25, origin=(0, 0, 0.5),
+                                max_deviation_m=0.01)
+    check = report.check
+    assert check.flyable and report.lines()[2] in printed
+    assert check.closest.distance_m == pytest.approx(1.0, abs=0.02) and check.closest.required_m == pytest.approx(0.6)
+    assert check.speed.value == pytest.approx(0.4, rel=0.01)
+    assert check.acceleration.value == pytest.approx(0.16, rel=0.05)
+    assert check.tilt.value == pytest.approx(np.degrees(np.arctan(0.16 / 9.81)), rel=0.05)
+    assert main(arguments + ["--max-speed", "0.3", "--ellipsoid", "0.6,0.6,1"]) == 1  # the same show, stricter
+    lines = [line.strip() for line in capsys.readouterr().err.splitlines()]
+    assert any(line.startswith("collision: 12 pairs of drones;") and "need 1.2 m" in line for line in lines)
+    assert any(line.startswith("speed: 9 drones over 0.3 m/s; drone ") for line in lines)
+
+
+def test_check_finds_a_collision_between_two_samples():
+    """Two drones cross at t = 2.5 s, mid-way between samples 1 s apart: 0.64 m apart at every
+    sample (more than the 0.6 m their ellipsoids need side by side), together at the crossing."""
+    time = np.arange(0.0, 5.001, 1.0)
+    along = -2.25 + 0.9 * time
+    first = np.stack([along, np.zeros_like(time), np.ones_like(time)], axis=1)
+    second = np.stack([np.zeros_like(time), along, np.ones_like(time)], axis=1)
+    fits = [fit_poly7(time, first, np.tile([0.9, 0, 0], (6, 1))), fit_poly7(time, second, np.tile([0, 0.9, 0], (6, 1)))]
+    assert np.linalg.norm(first - second, axis=1).min() > 0.6  # clear at every sample
+    check = check_flights([3, 7], [0.0, 0.0], fits, time)
+    assert check.closest.drones == (3, 7) and check.closest.time_s == pytest.approx(2.5, abs=1e-6)
+    assert check.closest.distance_m < 1e-6
+    assert [v.kind for v in check.violations] == ["collision"] and check.violations[0].worst[0].drones == (3, 7)
+    above = fit_poly7(time, second + [0, 0, 2.0], np.tile([0, 0.9, 0], (6, 1)))
+    apart = check_flights([3, 7], [0.0, 0.0], [fits[0], above], time)
+    assert apart.flyable and apart.closest.required_m == pytest.approx(1.8, rel=1e-6)  # 2 m above: clear
+
+
+def test_check_reports_speed_acceleration_and_tilt_of_a_hand_written_polynomial():
+    """x = 1.5 t² for 1 s: speed up to 3 m/s, acceleration 3 m/s², tilt atan(3 / g) = 17.0°."""
+    coefficients = np.zeros((1, 3, 8))
+    coefficients[0, 0, 2], coefficients[0, 2, 0] = 1.5, 1.0
+    fit = Poly7Fit(np.array([1.0]), coefficients, 0.0)
+    limits = CrazyflieLimits(max_speed_mps=5.0, max_acceleration_mps2=4.0, max_tilt_deg=15.0)
+    check = check_flights([4], [2.0], [fit], np.arange(0.0, 4.01, 0.1), limits)
+    assert check.closest is None
+    assert check.speed.value == pytest.approx(3.0, rel=1e-9) and check.speed.time_s == pytest.approx(3.0)
+    assert check.acceleration.value == pytest.approx(3.0, rel=1e-9)
+    assert check.tilt.value == pytest.approx(np.degrees(np.arctan2(3.0, GRAVITY_MPS2)), rel=1e-6)
+    [tilt] = check.violations
+    assert tilt.kind == "tilt" and tilt.count == 1
+    assert tilt.describe().startswith("tilt: 1 drone over 15°; drone 4 at ")
+    with pytest.raises(ValueError, match="max_tilt_deg"):
+        CrazyflieLimits(max_tilt_deg=90.0)
+    assert CRAZYFLIE_LIMITS.ellipsoid_radii_m == (0.3, 0.3, 0.9) and CRAZYFLIE_LIMITS.max_speed_mps == 1.0
+
+
+def test_derivative_peaks_bound_the_polynomial_between_grid_points():
+    t = np.arange(0, 12.01, 0.1)
+    position = np.stack([np.sin(t), np.cos(0.7 * t) * 2, 0.5 + 0.1 * t], axis=1)
+    velocity = np.stack([np.cos(t), -1.4 * np.sin(0.7 * t), np.full_like(t, 0.1)], axis=1)
+    fit = fit_poly7(t, position, velocity, max_deviation_m=0.01)
+    coarse, fine = piece_grid(fit, 0.5), piece_grid(fit, 1e-3)
+    for order, (sampled, bound, at) in derivative_peaks(fit, coarse, orders=(1, 2)).items():
+        dense = np.maximum.reduceat(np.linalg.norm(derivative_samples(fit, fine, order), axis=1), fine.starts)
+        assert (sampled <= dense + 1e-12).all() and (dense <= bound).all()  # sampled <= truth <= bound
+        assert (bound <= 1.25 * dense).all()  # and not loose
+        np.testing.assert_allclose(np.linalg.norm(derivative_samples(fit, coarse, order)[at], axis=1), sampled)
 
 
 @pytest.mark.parametrize("args, field", [(["--scale", "0"], "--scale"), (["--origin", "1,2"], "--origin"),
@@ -156,3 +329,15 @@ def test_animate_writes_a_video_with_one_frame_per_step_of_the_chosen_speed(run_
 def test_animate_rejects_a_bad_output_name(run_dir, tmp_path, capsys):
     assert main(["animate", str(run_dir), "--out", str(tmp_path / "run.avi"), "--quiet"]) == 2
     assert capsys.readouterr().err.startswith("swarmshape: animate: --out: run.avi")
+
+
+def test_check_of_a_show_too_packed_to_list_every_pair_still_refuses(monkeypatch):
+    from swarmshape.shows import crazyswarm2
+
+    monkeypatch.setattr(crazyswarm2, "MAX_CANDIDATES", 3)
+    time = np.arange(0.0, 2.01, 0.5)
+    fits = [fit_poly7(time, np.tile([0.1 * k, 0.0, 1.0], (5, 1)), np.zeros((5, 3))) for k in range(4)]
+    check = check_flights(np.arange(4), np.zeros(4), fits, time)  # 6 pairs, all 10-30 cm apart
+    [collision] = check.violations
+    assert collision.kind == "collision" and not collision.complete and not check.flyable
+    assert "too many to check" in collision.describe() and "closest approach not checked" in check.describe()

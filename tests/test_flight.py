@@ -140,7 +140,7 @@ def test_every_run_drives_the_actuator_chain(tmp_path, capsys):
     result = simulate(resolve_scenario("exp1", short))
     params = QuadrotorParams()
     for frame in (0, 7, result.time.size - 1):
-        force = result.accel[frame] * 5.0 + [0.0, 0.0, 5.0 * GRAVITY_MPS2]  # m (a + g)
+        force = result.accel_achieved[frame] * 5.0 + [0.0, 0.0, 5.0 * GRAVITY_MPS2]  # m (a + g) of what flew
         thrust, _, _ = attitude_from_thrust(force, 0.0)
         omega, _ = rotor_speeds(thrust, params)
         np.testing.assert_allclose(result.rotor_speed_max[frame], omega.max(axis=1), rtol=1e-12)
@@ -148,13 +148,14 @@ def test_every_run_drives_the_actuator_chain(tmp_path, capsys):
     assert actuators["max_rotor_speed_radps"] >= np.nanmax(result.rotor_speed_max) > 0
     assert actuators["saturated_fraction"] == 0.0 and actuators["drone_steps"] == 12 * 41
     # the tilt of m (a + g) from vertical, seen at the recorded frames, is a lower bound of the run's maximum
-    force = result.accel * 5.0 + [0.0, 0.0, 5.0 * GRAVITY_MPS2]
+    force = result.accel_achieved * 5.0 + [0.0, 0.0, 5.0 * GRAVITY_MPS2]
     tilt = np.degrees(np.arccos(force[..., 2] / np.linalg.norm(force, axis=2)))
-    assert tilt.max() - 1e-9 <= actuators["max_tilt_deg"] <= 180.0
-    # a weaker rotor saturates: reported in summary.json and by `swarmshape check`
+    assert tilt.max() - 1e-9 <= actuators["max_tilt_deg"] <= result.scenario.vehicle.max_tilt_deg + 1e-9
+    # a weaker rotor saturates under the paper's unconstrained vehicle (with the thrust cone the laws never ask
+    # for more than the rotors give: test_thrust_cone.py): reported in summary.json and by `swarmshape check`
     out = tmp_path / "weak"
-    main(["run", "exp1", "--quiet", "--no-figures", "--out", str(out), "--set", "vehicle.max_rotor_speed_radps=700.0"]
-         + [x for o in short for x in ("--set", o)])
+    main(["run", "exp1", "--quiet", "--no-figures", "--out", str(out), "--set", "vehicle.max_rotor_speed_radps=700.0",
+          "--set", "dynamics.thrust_cone=false"] + [x for o in short for x in ("--set", o)])
     summary = json.loads((out / "summary.json").read_text())
     assert 0 < summary["actuators"]["saturated_fraction"] <= 1
     assert summary["actuators"]["max_rotor_speed_radps"] == 700.0

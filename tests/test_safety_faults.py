@@ -19,7 +19,10 @@ from scipy.spatial.distance import pdist
 from swarmshape.assignment import assign
 from swarmshape.safety.capt import leader_clearance, plan_safe_transition
 
-SHORT = ["swarm.n_drones=25", "duration_s=30.0", "swarm.initial_spread_m=60.0"]
+# Experiment 1's geometry with the paper's vehicle (a_max = 10 g, no thrust cone): these tests are about
+# the fault and transition logic; what the cone changes is tested in test_thrust_cone.py
+PAPER_VEHICLE = ["dynamics.thrust_cone=false"]
+SHORT = ["swarm.n_drones=25", "duration_s=30.0", "swarm.initial_spread_m=60.0"] + PAPER_VEHICLE
 
 
 def test_monitor_finds_hand_made_near_miss_with_time_pair_and_place():
@@ -222,7 +225,7 @@ def test_safe_transition_capt_valid_case_and_check_command(tmp_path, capsys):
     args = ["run", "exp2", "--quiet", "--no-figures", "--out", str(out), "--set", "swarm.n_drones=40",
             "--set", "duration_s=30.0", "--set", "assignment.transition='safe'", "--set", "formation='lines'",
             "--set", "formations.grid={shape='grid', columns=6, spacing_m=30.0}",
-            "--set", "events=[{at_s=5.0, formation='grid'}]"]
+            "--set", "events=[{at_s=5.0, formation='grid'}]", "--set", PAPER_VEHICLE[0]]
     assert main(args) == 0
     summary = json.loads((out / "summary.json").read_text())
     switch = [t for t in summary["transitions"] if t["at_s"] == 5.0][0]
@@ -237,7 +240,8 @@ def test_safe_transition_capt_valid_case_and_check_command(tmp_path, capsys):
 
 
 def test_safe_transition_through_the_leader_detours_and_keeps_everyone_apart():
-    scenario = resolve_scenario("exp2", ["swarm.n_drones=40", "duration_s=35.0", "assignment.transition='safe'"])
+    scenario = resolve_scenario("exp2", ["swarm.n_drones=40", "duration_s=35.0", "assignment.transition='safe'"]
+                                + PAPER_VEHICLE)
     result = simulate(scenario)
     summary = result.summary()
     switch = [t for t in summary["transitions"] if t["at_s"] == 20.0][0]
@@ -354,3 +358,6 @@ def test_non_finite_state_between_recordings_stops_with_the_true_drone_and_a_par
     assert "drone 7 became non-finite" in capsys.readouterr().err
     summary = json.loads((out / "summary.json").read_text())
     assert summary["completed"] is False and "drone 7" in summary["stop_reason"]
+    # the monitor sees the non-finite drone: separation cannot be shown, so it fails
+    assert summary["safety"]["non_finite_position"] == {"at_s": pytest.approx(0.35), "drones": [7]}
+    assert summary["safety"]["checks"]["separation"] is False and summary["safety"]["passed"] is False

@@ -174,7 +174,7 @@ def _spare_scenario(tmp_path, extra):
     csv.write_text("x,y,z\n" + "\n".join(f"{-10.0 - 8.0 * (k // 6)},{8.0 * (k % 6) - 20.0},0" for k in range(30)))
     return load_scenario(ROOT / "scenarios" / "exp1-v-formation.toml", [
         "swarm.n_drones=41", "duration_s=30.0", "swarm.initial_spread_m=40.0", "formations.v.shape='csv'",
-        f"formations.v.path='{csv}'"] + extra)
+        f"formations.v.path='{csv}'", "dynamics.thrust_cone=false"] + extra)  # the paper's 10 g vehicle
 
 
 @pytest.mark.parametrize("transition", ["direct", "safe"])

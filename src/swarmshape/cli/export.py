@@ -4,15 +4,22 @@
 from __future__ import annotations
 
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
+
+from swarmshape.shows import CRAZYFLIE_LIMITS as CRAZYFLIE_DEFAULTS
 
 __all__ = ["add_parsers", "run_export", "run_import"]
 
 
 def add_parsers(sub) -> None:
-    export = sub.add_parser("export", help="a run as Skybrush CSV, Crazyswarm2 polynomials, a CSV or a Parquet table")
+    export = sub.add_parser(
+        "export", help="a run as Skybrush CSV, Crazyswarm2 polynomials, a CSV or a Parquet table",
+        description="Exit status: 0 written; 1 crazyswarm2: the scaled show breaks the Crazyflie's limits "
+                    "(one line per kind of limit, naming drones, time and value; nothing written; --force writes "
+                    "it anyway); 2 a bad argument or an unreadable run.")
     export.add_argument("run_dir", type=Path)
     export.add_argument("--format", required=True, choices=("skybrush", "crazyswarm2", "csv", "parquet"))
     export.add_argument("--out", type=Path, required=True,
@@ -21,6 +28,18 @@ def add_parsers(sub) -> None:
     export.add_argument("--origin", default="0,0,0", help="crazyswarm2: where the run's floor centre goes, m: X,Y,Z")
     export.add_argument("--max-deviation", type=float, default=0.05,
                         help="crazyswarm2: largest distance of the polynomials from the (scaled) path, m")
+    limits = CRAZYFLIE_DEFAULTS
+    export.add_argument("--ellipsoid", default=None, metavar="X,Y,Z",
+                        help="crazyswarm2: radii of each drone's collision ellipsoid, m (default: the firmware's "
+                             + ",".join(f"{r:g}" for r in limits.ellipsoid_radii_m) + ")")
+    export.add_argument("--max-speed", type=float, default=None,
+                        help=f"crazyswarm2: m/s (default {limits.max_speed_mps:g}, the PID position controller's)")
+    export.add_argument("--max-accel", type=float, default=None,
+                        help=f"crazyswarm2: m/s² (default {limits.max_acceleration_mps2:g})")
+    export.add_argument("--max-tilt", type=float, default=None,
+                        help=f"crazyswarm2: degrees from vertical (default {limits.max_tilt_deg:g}, the PID controller's)")
+    export.add_argument("--force", action="store_true",
+                        help="crazyswarm2: write the show even when it breaks those limits (they are still reported)")
     imported = sub.add_parser("import-skybrush", help="a Skybrush show's positions at one moment as formation slots (CSV)")
     imported.add_argument("show", type=Path, help="a .zip of Skybrush CSVs, or a folder of them")
     imported.add_argument("--out", type=Path, required=True, help="x,y,z CSV for a shape = \"csv\" formation")
@@ -35,19 +54,47 @@ def _fail(command: str, message: str) -> int:
     return 2
 
 
+def _triple(text: str) -> list[float]:
+    values = [float(v) for v in text.split(",")]
+    if len(values) != 3 or not np.isfinite(values).all():
+        raise ValueError
+    return values
+
+
+_LIMIT_OPTIONS = {"ellipsoid_radii_m": "--ellipsoid", "max_speed_mps": "--max-speed",
+                  "max_acceleration_mps2": "--max-accel", "max_tilt_deg": "--max-tilt"}
+
+
+def _limits(args):
+    """The Crazyflie's limits with the options given; raises ValueError naming the option."""
+    given = {"max_speed_mps": args.max_speed, "max_acceleration_mps2": args.max_accel, "max_tilt_deg": args.max_tilt}
+    if args.ellipsoid is not None:
+        try:
+            given["ellipsoid_radii_m"] = tuple(_triple(args.ellipsoid))
+        except ValueError:
+            raise ValueError(f"--ellipsoid: expected X,Y,Z radii in metres, got {args.ellipsoid!r}") from None
+    try:
+        return replace(CRAZYFLIE_DEFAULTS, **{key: value for key, value in given.items() if value is not None})
+    except ValueError as error:
+        field, _, message = str(error).partition(": ")
+        raise ValueError(f"{_LIMIT_OPTIONS.get(field, field)}: {message}") from None
+
+
 def run_export(args) -> int:
     from swarmshape.io import RunReadError, load_run
 
     try:
-        origin = [float(v) for v in args.origin.split(",")]
-        if len(origin) != 3 or not np.isfinite(origin).all():
-            raise ValueError
+        origin = _triple(args.origin)
     except ValueError:
         return _fail("export", f"--origin: expected X,Y,Z in metres, got {args.origin!r}")
     if not (args.scale > 0 and np.isfinite(args.scale)):
         return _fail("export", f"--scale: must be a positive number, got {args.scale}")
     if not (args.max_deviation > 0 and np.isfinite(args.max_deviation)):
         return _fail("export", f"--max-deviation: must be a positive number of metres, got {args.max_deviation}")
+    try:
+        limits = _limits(args)
+    except ValueError as error:
+        return _fail("export", str(error))
     try:
         run = load_run(args.run_dir)
     except RunReadError as error:
@@ -58,52 +105,32 @@ def run_export(args) -> int:
         path = export_skybrush(run, args.out)
         print(f"wrote {path}: {run.n_drones} drones x {run.n_frames} samples (Skybrush CSV, Time_msec,X,Y,Z,R,G,B)")
     elif args.format == "crazyswarm2":
-        return _crazyswarm2(run, args, origin)
+        return _crazyswarm2(run, args, origin, limits)
     else:
-        _table(run, args.format, args.out)
+        from swarmshape.io import write_csv_table, write_parquet_table
+
+        (write_parquet_table if args.format == "parquet" else write_csv_table)(run, args.out)
         print(f"wrote {args.out}")
     return 0
 
 
-def _table(run, kind, out: Path):
-    from types import SimpleNamespace
+def _crazyswarm2(run, args, origin, limits) -> int:
+    from swarmshape.shows import CrazyflieLimitError, export_crazyswarm2
 
-    from swarmshape.io import write_csv_table, write_parquet_table
-
-    table = SimpleNamespace(time=run.time, position=run.position, velocity=run.velocity, slot_of=run.slot_of)
-    return (write_parquet_table if kind == "parquet" else write_csv_table)(table, out)
-
-
-def _crazyswarm2(run, args, origin) -> int:
-    from tqdm import tqdm
-
-    from swarmshape.shows import CRAZYFLIE_HEADER, CRAZYFLIE_MAX_PIECES, fit_poly7, room_transform
-    from swarmshape.io import write_atomic
-    from swarmshape.viz import quantisation
-
-    low, step = quantisation(run)
-    reference, origin = room_transform(low, low + 65534 * step, args.scale, origin)
-    position = np.asarray(run.position, float)
-    velocity = np.asarray(run.velocity, float)
-    alive = np.asarray(run.alive)
-    args.out.mkdir(parents=True, exist_ok=True)
-    worst, pieces = 0.0, []
-    for drone in tqdm(range(run.n_drones), desc="crazyswarm2", unit="drone", disable=run.n_drones < 50):
-        flying = np.nonzero(alive[:, drone])[0]
-        if flying.size < 2:
-            continue
-        frames = flying[: int(np.argmax(np.diff(np.append(flying, -1)) != 1)) + 1]  # until it is lost
-        fit = fit_poly7(run.time[frames] - run.time[frames[0]], origin + args.scale * (position[frames, drone] - reference),
-                        args.scale * velocity[frames, drone], args.max_deviation)
-        worst, pieces = max(worst, fit.max_deviation_m), pieces + [len(fit.durations)]
-        rows = fit.rows()
-        text = CRAZYFLIE_HEADER + "\n" + "\n".join(",".join(f"{value:.9g}" for value in row) for row in rows) + "\n"
-        write_atomic(args.out / f"cf_{drone:03d}.csv", lambda handle, text=text: handle.write(text.encode()))
-    over = sum(count > CRAZYFLIE_MAX_PIECES for count in pieces)
-    print(f"wrote {len(pieces)} trajectories to {args.out}: pieces per drone {min(pieces)}-{max(pieces)}, "
-          f"max deviation {worst * 100:.2f} cm (limit {args.max_deviation * 100:g} cm)"
-          + (f"; {over} need more than the Crazyflie's ~{CRAZYFLIE_MAX_PIECES} pieces of memory: upload in parts"
-             if over else ""))
+    try:
+        report = export_crazyswarm2(run, args.out, scale=args.scale, origin=origin, max_deviation_m=args.max_deviation,
+                                    limits=limits, force=args.force, progress=True)
+    except CrazyflieLimitError as refused:
+        print(f"swarmshape: export: nothing written: the show at scale {args.scale:g} breaks the Crazyflie's limits "
+              "(--force writes it anyway)", file=sys.stderr)
+        for line in [v.describe() for v in refused.report.check.violations] + refused.report.lines()[1:]:
+            print(f"  {line}", file=sys.stderr)
+        return 1
+    except ValueError as error:
+        return _fail("export", str(error))
+    print("\n".join(report.lines()))
+    for violation in report.check.violations:
+        print(f"written with --force, although it breaks {violation.describe()}")
     return 0
 
 

@@ -46,6 +46,8 @@ def summary_table(summary: dict) -> str:
     rows.append(("rotors", f"max {actuators['max_rotor_speed_radps']:.0f} rad/s, saturated "
                            f"{100 * actuators['saturated_fraction']:.2f} % of drone-steps, "
                            f"max tilt {actuators['max_tilt_deg']:.1f} deg"))
+    rows.append(("thrust cone", f"cut {100 * actuators['cut_fraction']:.2f} % of drone-steps, by up to "
+                                f"{actuators['max_cut_mps2']:.1f} m/s² (mean {actuators['mean_cut_mps2']:.2f})"))
     rows.append(("wall time", f"{summary['wall_time_s']:.2f} s for {summary['duration_s']:g} s simulated"))
     width = max(len(k) for k, _ in rows)
     return "\n".join(f"  {k:<{width}}  {v}" for k, v in rows)
@@ -61,7 +63,7 @@ def _progress_bar(scenario):
 def run(args) -> int:
     from swarmshape.io import write_summary, write_trajectories
     from swarmshape.model import ScenarioError, resolve_scenario
-    from swarmshape.sim import SimulationError, simulate
+    from swarmshape.sim import SimulationError, simulate, vehicle_notes
 
     try:
         scenario = resolve_scenario(args.scenario, args.overrides)
@@ -70,6 +72,8 @@ def run(args) -> int:
             print(f"swarmshape: {args.scenario}: {problem}", file=sys.stderr)
         return 2
     out = args.out or Path("runs") / scenario.name
+    for note in vehicle_notes(scenario):
+        print(f"swarmshape: {args.scenario}: note: {note}", file=sys.stderr)
     bar = None if args.quiet else _progress_bar(scenario)
     progress = None if bar is None else (lambda done, total: bar.update(done - bar.n))
     status = 0

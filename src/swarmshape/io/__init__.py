@@ -6,8 +6,8 @@ Edge code: the core packages (assignment, model, sim, safety, analysis) never im
 from swarmshape.io.atomic import write_atomic
 from swarmshape.io.jsonable import finite_or_null, numpy_scalar, to_json
 from swarmshape.io.runs import RunFiles, RunReadError, load_run
-from swarmshape.io.trajectories import (CSV_MAX_ROWS, write_csv_table, write_parquet_table, write_summary,
+from swarmshape.io.trajectories import (CSV_MAX_ROWS, TABLE_COLUMNS, write_csv_table, write_parquet_table, write_summary,
                                         write_trajectories)
 
 __all__ = ["write_atomic", "finite_or_null", "numpy_scalar", "to_json", "RunFiles", "RunReadError", "load_run",
-           "CSV_MAX_ROWS", "write_csv_table", "write_parquet_table", "write_summary", "write_trajectories"]
+           "CSV_MAX_ROWS", "TABLE_COLUMNS", "write_csv_table", "write_parquet_table", "write_summary", "write_trajectories"]

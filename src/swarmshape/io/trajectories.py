@@ -15,7 +15,7 @@ import numpy as np
 from swarmshape.io.atomic import write_atomic
 from swarmshape.io.jsonable import to_json
 
-__all__ = ["write_summary", "write_trajectories", "write_csv_table", "write_parquet_table", "CSV_MAX_ROWS"]
+__all__ = ["write_summary", "write_trajectories", "write_csv_table", "write_parquet_table", "CSV_MAX_ROWS", "TABLE_COLUMNS"]
 
 CSV_MAX_ROWS = 2_000_000  # drones x frames; beyond, the tidy table goes to Parquet
 TABLE_COLUMNS = ("time_s", "drone", "x_m", "y_m", "z_m", "vx_mps", "vy_mps", "vz_mps", "slot")
@@ -43,7 +43,7 @@ def write_trajectories(result, out_dir: Path) -> tuple[Path, Path]:
 
 def _write_npz(result, out_dir: Path) -> Path:
     arrays = dict(time_s=result.time, position_m=result.position, velocity_mps=result.velocity,
-                  accel_mps2=result.accel, thrust_n=result.thrust, slot_of=result.slot_of,
+                  accel_mps2=result.accel, accel_achieved_mps2=result.accel_achieved, thrust_n=result.thrust, slot_of=result.slot_of,
                   slot_position_m=result.slot_position, formation_index=result.formation_index,
                   formation_names=np.array(result.formation_names), slot_changes=result.slot_changes,
                   close_pairs=result.close_pairs, path_length_m=result.path_length_m,

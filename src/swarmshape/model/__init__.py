@@ -18,10 +18,15 @@ from swarmshape.model.leader import LeaderPlan, peak_acceleration, plan_leader
 from swarmshape.model.loading import (SCENARIO_DIR, TOMLDecodeError, apply_overrides, builtin_scenarios,
                                       load_scenario, parse_toml, read_scenario_data, resolve_scenario)
 from swarmshape.model.points import read_points_csv
-from swarmshape.model.schema import Scenario, ScenarioError, scenario_from_dict
+from swarmshape.model.schema import (GRAVITY_MPS2, AssignmentConfig, ControlConfig, DynamicsConfig, EventConfig,
+                                     FaultsConfig, FormationConfig, LeaderConfig, LinkConfig, LossEvent, SafetyConfig,
+                                     Scenario, ScenarioError, SwarmConfig, VehicleConfig, WindConfig,
+                                     scenario_from_dict)
 
 __all__ = ["Formation", "circle_formation", "custom_formation", "grid_formation", "heading_yaw", "lines_formation",
            "make_formation", "slot_positions", "sphere_formation", "torus_formation", "v_formation", "yaw_rotation",
            "LeaderPlan", "peak_acceleration", "plan_leader", "SCENARIO_DIR", "TOMLDecodeError", "apply_overrides",
            "builtin_scenarios", "load_scenario", "parse_toml", "read_scenario_data", "resolve_scenario",
-           "read_points_csv", "Scenario", "ScenarioError", "scenario_from_dict"]
+           "read_points_csv", "GRAVITY_MPS2", "Scenario", "ScenarioError", "scenario_from_dict", "AssignmentConfig",
+           "ControlConfig", "DynamicsConfig", "EventConfig", "FaultsConfig", "FormationConfig", "LeaderConfig",
+           "LinkConfig", "LossEvent", "SafetyConfig", "SwarmConfig", "VehicleConfig", "WindConfig"]

@@ -11,7 +11,11 @@ from typing import Annotated, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
-__all__ = ["Scenario", "ScenarioError", "scenario_from_dict", "FormationConfig", "AssignmentConfig"]
+__all__ = ["Scenario", "ScenarioError", "scenario_from_dict", "GRAVITY_MPS2", "SwarmConfig", "VehicleConfig",
+           "DynamicsConfig", "LeaderConfig", "FormationConfig", "AssignmentConfig", "ControlConfig", "EventConfig",
+           "SafetyConfig", "LossEvent", "FaultsConfig", "LinkConfig", "WindConfig"]
+
+GRAVITY_MPS2 = 9.80665  # m/s², standard gravity
 
 Positive = Annotated[float, Field(gt=0, allow_inf_nan=False)]
 NonNegative = Annotated[float, Field(ge=0, allow_inf_nan=False)]
@@ -47,6 +51,44 @@ class VehicleConfig(_Model):
     drag_coefficient: Positive = 3.0e-6  # N m s^2: rotor yaw torque k_m ω^2
     arm_length_m: Positive = 0.25
     max_rotor_speed_radps: Positive = 1500.0
+    # the thrust cone (swarmshape.sim.dynamics.point_mass.ThrustCone): what a thrust-only vehicle can fly
+    max_tilt_deg: Annotated[float, Field(gt=0, lt=90, allow_inf_nan=False)] = 45.0  # deg from vertical
+    #: m/s²: the least thrust per unit mass along z (idling rotors); a drone sinks at most at g minus this
+    min_specific_thrust_mps2: NonNegative = 2.0
+
+    @model_validator(mode="after")
+    def _rotors_hold_it_up(self):
+        most = 4 * self.thrust_coefficient * self.max_rotor_speed_radps ** 2 / self.mass_kg
+        if most <= GRAVITY_MPS2:
+            raise ValueError(f"max_rotor_speed_radps: the rotors give at most 4·k_f·ω_max²/m = {most:.3g} m/s², "
+                             f"not enough to hover (g = {GRAVITY_MPS2} m/s²)")
+        if self.min_specific_thrust_mps2 >= min(most, GRAVITY_MPS2):
+            raise ValueError(f"min_specific_thrust_mps2: must be below g ({GRAVITY_MPS2}) and the rotors' "
+                             f"{most:.3g} m/s², got {self.min_specific_thrust_mps2}")
+        return self
+
+
+class DynamicsConfig(_Model):
+    #: "point_mass": the paper's model, flying only what its thrust cone allows unless
+    #: ``thrust_cone = false`` (the paper exactly: any acceleration up to a_max, even downwards);
+    #: "quadrotor": the rigid body (swarmshape.sim.dynamics.quadrotor) under a geometric attitude
+    #: controller and a priority mixer, built from [vehicle]'s rotor constants and the keys below
+    model: Literal["point_mass", "quadrotor"] = "point_mass"
+    thrust_cone: bool = True
+    #: s: controller, mixer and RK4 step of the quadrotor; must divide dt_s. Default: the longest
+    #: step of at most 4 ms (250 Hz) that divides dt_s
+    inner_step_s: Positive | None = None
+    motor_time_constant_s: Positive = 0.02  # s: first-order motor lag (RotorPy: Hummingbird 5 ms, Crazyflie 72 ms)
+    #: kg m²: the body's principal moments (x, y, z); default diag(0.255, 0.255, 0.50)·m·arm²
+    inertia_kgm2: Annotated[list[Positive], Field(min_length=3, max_length=3)] | None = None
+    #: 1/s: linear rotor drag at hover, 4·k_d·ω_hover/m (Crazyflie 0.24, Hummingbird 0.45)
+    rotor_drag_per_s: NonNegative = 0.3
+
+    @model_validator(mode="after")
+    def _quadrotor_has_its_cone(self):
+        if self.model == "quadrotor" and not self.thrust_cone:
+            raise ValueError("thrust_cone: a quadrotor always flies within its thrust cone (set model = 'point_mass')")
+        return self
 
 
 class LeaderConfig(_Model):
@@ -168,6 +210,7 @@ class Scenario(_Model):
     formation: str
     swarm: SwarmConfig
     vehicle: VehicleConfig = VehicleConfig()
+    dynamics: DynamicsConfig = DynamicsConfig()
     leader: LeaderConfig
     assignment: AssignmentConfig = AssignmentConfig()
     control: ControlConfig = ControlConfig()
@@ -200,6 +243,9 @@ class Scenario(_Model):
                 raise ValueError(f"faults.losses.{k}.lose: drone ids {bad} not below n_drones ({self.swarm.n_drones})")
         if self.tracked_follower >= self.swarm.n_drones:
             raise ValueError(f"tracked_follower: {self.tracked_follower} is not a follower id (1..{self.swarm.n_drones - 1})")
+        inner = self.dynamics.inner_step_s
+        if inner is not None and abs(self.dt_s / inner - round(self.dt_s / inner)) > 1e-9 * self.dt_s / inner:
+            raise ValueError(f"dynamics.inner_step_s: {inner:g} s does not divide dt_s ({self.dt_s:g} s)")
         if self.duration_s / self.dt_s > 5e7:
             raise ValueError("dt_s: more than 5e7 steps; raise dt_s or shorten duration_s")
         return self

@@ -43,7 +43,7 @@ def format_safety(summary: dict) -> str:
         lines.append(f"non-finite position: drones {bad['drones']} at t = {bad['at_s']:.2f} s (separation fails)")
     actuators = summary.get("actuators")
     if actuators:
-        lines += ["", "actuators (X-quadrotor, thrust m(a + g)):",
+        lines += ["", "actuators (X-quadrotor, thrust m(a + g) of what flew):",
                   f"  max rotor speed   {actuators['max_rotor_speed_radps']:.0f} rad/s of "
                   f"{actuators['rotor_speed_limit_radps']:.0f} (drone {actuators['max_rotor_speed_drone']} at "
                   f"t = {actuators['max_rotor_speed_at_s']:.2f} s)",
@@ -51,6 +51,11 @@ def format_safety(summary: dict) -> str:
                   f"({actuators['saturated_drone_steps']} of {actuators['drone_steps']})",
                   f"  max tilt          {actuators['max_tilt_deg']:.1f} deg (drone {actuators['max_tilt_drone']} at "
                   f"t = {actuators['max_tilt_at_s']:.2f} s)"]
+        if "cut_fraction" in actuators:
+            lines.append(f"  commands cut      {100 * actuators['cut_fraction']:.2f} % of drone-steps by the thrust cone "
+                         f"({actuators['cut_drone_steps']}), mean {actuators['mean_cut_mps2']:.2f} m/s², largest "
+                         f"{actuators['max_cut_mps2']:.2f} m/s² (drone {actuators['max_cut_drone']} at "
+                         f"t = {_fmt(actuators['max_cut_at_s'], 's')})")
     for fault in summary.get("faults", []):
         what = f"lost {fault['lost']}" if fault["lost"] else f"drone {fault['new_leader']} promoted to leader"
         lines.append(f"fault at {fault['at_s']:.2f} s: {what}; recovered after {_fmt(fault['recovery_s'], 's')}")

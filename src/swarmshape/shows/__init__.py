@@ -1,15 +1,20 @@
 """Show formats and show planning: Skybrush Studio's zipped CSV (:mod:`~swarmshape.shows.skybrush`),
-Crazyswarm2's piecewise polynomials (:mod:`~swarmshape.shows.crazyflie`), and transition planning
-between point sets as show tools ask for it (:mod:`~swarmshape.shows.planning`)."""
+Crazyswarm2's piecewise polynomials (:mod:`~swarmshape.shows.crazyflie`) and their export checked
+against the Crazyflie (:mod:`~swarmshape.shows.crazyswarm2`), and transition planning between point
+sets as show tools ask for it (:mod:`~swarmshape.shows.planning`)."""
 
-from swarmshape.shows.crazyflie import CRAZYFLIE_MAX_PIECES, HEADER as CRAZYFLIE_HEADER, Poly7Fit, evaluate, \
-    fit_poly7, room_transform
+from swarmshape.shows.crazyflie import CRAZYFLIE_MAX_PIECES, HEADER as CRAZYFLIE_HEADER, Poly7Fit, Poly7Table, \
+    evaluate, fit_poly7, room_transform, run_bounding_box
+from swarmshape.shows.crazyswarm2 import (CRAZYFLIE_LIMITS, CrazyflieLimitError, CrazyflieLimits, Crazyswarm2Report,
+                                          FlightCheck, check_flights, export_crazyswarm2)
 from swarmshape.shows.planning import (MATCHING_METHODS, TRANSITION_METHODS, MatchResult, TransitionPlan,
                                        match_points, plan_transition, transition_clearance)
 from swarmshape.shows.skybrush import (SKYBRUSH_HEADER, SkybrushFormatError, export_skybrush, read_skybrush,
                                        skybrush_keyframe, write_points_csv)
 
-__all__ = ["CRAZYFLIE_MAX_PIECES", "CRAZYFLIE_HEADER", "Poly7Fit", "evaluate", "fit_poly7", "room_transform",
-           "MATCHING_METHODS", "TRANSITION_METHODS", "MatchResult", "TransitionPlan", "match_points",
-           "plan_transition", "transition_clearance", "SKYBRUSH_HEADER", "SkybrushFormatError", "export_skybrush",
-           "read_skybrush", "skybrush_keyframe", "write_points_csv"]
+__all__ = ["CRAZYFLIE_MAX_PIECES", "CRAZYFLIE_HEADER", "Poly7Fit", "Poly7Table", "evaluate", "fit_poly7",
+           "room_transform", "run_bounding_box", "CRAZYFLIE_LIMITS", "CrazyflieLimitError", "CrazyflieLimits",
+           "Crazyswarm2Report", "FlightCheck", "check_flights", "export_crazyswarm2", "MATCHING_METHODS",
+           "TRANSITION_METHODS", "MatchResult", "TransitionPlan", "match_points", "plan_transition",
+           "transition_clearance", "SKYBRUSH_HEADER", "SkybrushFormatError", "export_skybrush", "read_skybrush",
+           "skybrush_keyframe", "write_points_csv"]

@@ -15,6 +15,14 @@ every midpoint between samples (there the path is the cubic through the two samp
 and velocities); otherwise it is halved. The largest deviation found is returned with the fit.
 The Crazyflie holds about 30 pieces in its trajectory memory (4 KB): longer recordings need
 uploading in parts, which the report says.
+
+Peaks (:func:`derivative_peaks`): the largest norm of a derivative of the fitted polynomials (what
+the Crazyflie flies), sampled on a grid inside each piece and bounded between the grid points:
+for a function whose second derivative is at most ``M`` in norm, the distance to the straight
+chord between two grid points ``δ`` apart is at most ``M δ² / 8``; applied to the derivatives of
+orders ``m``, ``m + 2``, … up to the seventh (constant on a piece), that gives a certified upper
+bound on each piece. Pieces join with continuous position and velocity only, so acceleration and
+above are bounded piece by piece, never across a join.
 """
 
 from __future__ import annotations
@@ -24,7 +32,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["HEADER", "Poly7Fit", "fit_poly7", "evaluate", "room_transform", "CRAZYFLIE_MAX_PIECES"]
+__all__ = ["HEADER", "Poly7Fit", "fit_poly7", "evaluate", "room_transform", "run_bounding_box", "CRAZYFLIE_MAX_PIECES",
+           "PieceGrid", "piece_grid", "derivative_samples", "segment_argmax",
+           "derivative_peaks", "Poly7Table"]
 
 HEADER = "Duration," + ",".join(f"{axis}^{k}" for axis in ("x", "y", "z", "yaw") for k in range(8))
 CRAZYFLIE_MAX_PIECES = 30
@@ -118,6 +128,21 @@ def evaluate(fit: Poly7Fit, time_s) -> np.ndarray:
     return np.einsum("kp,kap->ka", powers, fit.coefficients[piece])
 
 
+def run_bounding_box(run) -> tuple[np.ndarray, np.ndarray]:
+    """(low, high) (3,) m, world frame: the box of every finite position and slot of a run (the
+    viewer's box; high exceeds low by at least 1 µm; (0, 1) when nothing is finite)."""
+    boxes = []
+    for array in (run.position, run.slot_position):
+        points = np.asarray(array, float).reshape(-1, 3)
+        points = points[np.isfinite(points).all(axis=1)]
+        if points.size:
+            boxes.append((points.min(axis=0), points.max(axis=0)))
+    if not boxes:
+        return np.zeros(3), np.ones(3)
+    low = np.min([box[0] for box in boxes], axis=0)
+    return low, low + np.maximum(np.max([box[1] for box in boxes], axis=0) - low, 1e-6)
+
+
 def room_transform(positions_box_low, positions_box_high, scale: float, origin) -> tuple[np.ndarray, np.ndarray]:
     """``(reference, origin)`` of ``p' = origin + scale · (p − reference)``: the reference is the
     run's bounding-box centre in x, y and its floor in z, so a scaled show stands on the room's
@@ -125,3 +150,102 @@ def room_transform(positions_box_low, positions_box_high, scale: float, origin) 
     low, high = np.asarray(positions_box_low, float), np.asarray(positions_box_high, float)
     reference = np.array([(low[0] + high[0]) / 2, (low[1] + high[1]) / 2, low[2]])
     return reference, np.asarray(origin, float)
+
+
+@dataclass(frozen=True)
+class PieceGrid:
+    """Points inside each piece of a fit: ``piece`` (Q,) the piece of each point, ``local_s`` (Q,) s
+    from that piece's start (both ends included), ``time_s`` (Q,) s from the fit's start,
+    ``starts`` (P,) the index of each piece's first point and ``step_s`` (P,) its spacing."""
+
+    piece: np.ndarray
+    local_s: np.ndarray
+    time_s: np.ndarray
+    starts: np.ndarray
+    step_s: np.ndarray
+
+
+def piece_grid(fit: Poly7Fit, step_s: float) -> PieceGrid:
+    """Evenly spaced points in each piece, at most ``step_s`` (s) apart, both ends included."""
+    if not (step_s > 0 and math.isfinite(step_s)):
+        raise ValueError(f"step_s: must be a positive number of seconds, got {step_s!r}")
+    intervals = np.maximum(1, np.ceil(fit.durations / step_s - 1e-9).astype(int))
+    counts = intervals + 1
+    starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
+    piece = np.repeat(np.arange(len(fit.durations)), counts)
+    spacing = fit.durations / intervals
+    local = (np.arange(counts.sum()) - starts[piece]) * spacing[piece]
+    piece_start = np.concatenate([[0.0], np.cumsum(fit.durations)[:-1]])
+    return PieceGrid(piece, local, piece_start[piece] + local, starts, spacing)
+
+
+def derivative_samples(fit: Poly7Fit, grid: PieceGrid, order: int) -> np.ndarray:
+    """(Q, 3) the ``order``-th time derivative (m/s^order) of the polynomials at the grid's points
+    (one-sided at the joins: each piece's own ends)."""
+    if not 0 <= order <= 7:
+        raise ValueError(f"order: a derivative of a 7th-order polynomial, 0..7, got {order!r}")
+    values = np.empty((grid.piece.size, 3))
+    counts = np.diff(np.append(grid.starts, grid.piece.size))
+    powers = np.arange(8 - order)
+    falling = np.array([math.perm(k, order) for k in range(order, 8)], float)
+    for count in np.unique(counts):  # pieces with as many points share one normalised grid
+        pieces = np.flatnonzero(counts == count)
+        basis = falling * np.linspace(0.0, 1.0, count)[:, None] ** powers  # (count, 8 - order)
+        scaled = fit.coefficients[pieces, :, order:] * fit.durations[pieces, None, None] ** powers
+        rows = grid.starts[pieces][:, None] + np.arange(count)
+        values[rows.ravel()] = (scaled @ basis.T).transpose(0, 2, 1).reshape(-1, 3)
+    return values
+
+
+def segment_argmax(values, starts) -> np.ndarray:
+    """Index of the first largest of ``values`` (Q,) in each contiguous segment beginning at
+    ``starts`` (S,) (every segment non-empty)."""
+    values = np.asarray(values)
+    segment = np.repeat(np.arange(len(starts)), np.diff(np.append(starts, len(values))))
+    best = np.flatnonzero(values == np.maximum.reduceat(values, starts)[segment])
+    return best[np.unique(segment[best], return_index=True)[1]]
+
+
+def derivative_peaks(fit: Poly7Fit, grid: PieceGrid, orders=(1, 2)) -> dict:
+    """Per requested order (1..7), ``(sampled, bound, at)`` (P,) each: per piece, the largest norm
+    of that derivative at the grid's points, a certified upper bound of it over the whole piece
+    (the chord argument of the module's docstring, through orders ``order + 2``, ... ≤ 7), and the
+    grid index where the sampled largest is. Each derivative is evaluated once."""
+    norms = {m: np.linalg.norm(derivative_samples(fit, grid, m), axis=1)
+             for m in sorted({m for order in orders for m in range(order, 8, 2)})}
+    sampled = {m: np.maximum.reduceat(values, grid.starts) for m, values in norms.items()}
+    peaks = {}
+    for order in orders:
+        bound = np.zeros(len(fit.durations))
+        for m in range(7 - (7 - order) % 2, order - 1, -2):
+            bound = sampled[m] + bound * grid.step_s ** 2 / 8
+        peaks[order] = (sampled[order], bound, segment_argmax(norms[order], grid.starts))
+    return peaks
+
+
+class Poly7Table:
+    """Several drones' fits in one table, evaluated for many (drone, time) pairs at once: drone
+    ``k`` flies ``fits[k]`` from show time ``start_s[k]`` (s), holding its first point before and its
+    last point after (as the Crazyflie's high-level commander does)."""
+
+    def __init__(self, fits, start_s):
+        self.pieces = np.array([len(fit.durations) for fit in fits])
+        self.first = np.concatenate([[0], np.cumsum(self.pieces)[:-1]])
+        self.coefficients = np.concatenate([fit.coefficients for fit in fits])
+        self.piece_start = np.concatenate([np.concatenate([[0.0], np.cumsum(fit.durations)[:-1]]) for fit in fits])
+        self.start_s = np.asarray(start_s, float)
+        self.total_s = np.array([float(fit.durations.sum()) for fit in fits])
+        self._span = float(self.total_s.max()) + 1.0
+        self._keys = np.repeat(np.arange(len(fits)), self.pieces) * self._span + self.piece_start
+
+    def at(self, drone, time_s) -> np.ndarray:
+        """(..., 3) positions (m) of ``drone`` (int array) at show time ``time_s`` (s), broadcast."""
+        drone, time_s = np.broadcast_arrays(np.asarray(drone, int), np.asarray(time_s, float))
+        local = np.clip(time_s - self.start_s[drone], 0.0, self.total_s[drone])
+        piece = np.searchsorted(self._keys, drone * self._span + local, side="right") - 1
+        piece = np.clip(piece, self.first[drone], self.first[drone] + self.pieces[drone] - 1)
+        local = (local - self.piece_start[piece])[..., None]
+        values = np.zeros(drone.shape + (3,))
+        for k in range(7, -1, -1):
+            values = values * local + self.coefficients[piece, :, k]
+        return values

@@ -19,9 +19,10 @@ from swarmshape.sim.matching_policy import MatchingPolicy
 from swarmshape.sim.recorder import (RECORD_CHOICES, STREAM_MIN_DRONES, MemoryRecorder, StreamRecorder,
                                      open_recording, streams_by_default)
 from swarmshape.sim.results import SimResult, SimulationError
-from swarmshape.sim.setup import plan_for
+from swarmshape.sim.setup import plan_for, vehicle_notes
 
 __all__ = ["simulate", "SimResult", "SimulationError", "plan_for", "GRAVITY_MPS2", "QuadrotorParams",
            "actuator_commands", "rotor_speeds", "thrust_vector", "BrakingGains", "VehicleParams", "braking_law",
            "paper_law", "SwarmState", "step", "validate_state", "MatchingPolicy", "RECORD_CHOICES",
-           "STREAM_MIN_DRONES", "MemoryRecorder", "StreamRecorder", "open_recording", "streams_by_default"]
+           "STREAM_MIN_DRONES", "MemoryRecorder", "StreamRecorder", "open_recording", "streams_by_default",
+           "vehicle_notes"]

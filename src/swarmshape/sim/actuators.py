@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-GRAVITY_MPS2 = 9.80665
+from swarmshape.model import GRAVITY_MPS2
 
 __all__ = ["GRAVITY_MPS2", "QuadrotorParams", "thrust_vector", "attitude_from_thrust", "rotor_speeds",
            "actuator_commands", "ActuatorLog"]
@@ -97,10 +97,12 @@ def actuator_commands(accel: np.ndarray, mass_kg: float, yaw_rad, params: Quadro
 class ActuatorLog:
     """Running actuator figures of a run, updated at every control step for the flying drones.
 
-    ``rotor_speed_max`` (N,) holds each drone's fastest rotor for the current command (rad/s,
-    NaN for drones not flying): what the history records. A tilt above 90° means the command
-    asks for more downward acceleration than gravity gives, which a multirotor can only fly
-    inverted.
+    ``rotor_speed_max`` (N,) holds each drone's fastest rotor for the acceleration it flies (rad/s,
+    NaN for drones not flying): what the history records. Saturation counts the drone-steps whose
+    command asked for more than every rotor at its limit gives (or, with no thrust cone, whose
+    rotors would pass the limit); cuts count the drone-steps whose command the thrust cone changed,
+    with the largest and mean change ``|a_command - a_flown|`` (m/s²). A tilt above 90° (only
+    without the cone) means a command that a multirotor can only fly inverted.
     """
 
     def __init__(self, n: int, mass_kg: float, params: QuadrotorParams):
@@ -108,25 +110,36 @@ class ActuatorLog:
         self.rotor_speed_max = np.full(n, np.nan)
         self.drone_steps = 0
         self.saturated_steps = 0
+        self.cut_steps = 0
+        self.cut_total_mps2 = 0.0
         self.fastest = (0.0, float("nan"), -1)  # rad/s, s, drone
         self.steepest = (0.0, float("nan"), -1)  # rad, s, drone
+        self.largest_cut = (0.0, None, -1)  # m/s², s (None: nothing cut), drone
 
-    def update(self, t: float, accel: np.ndarray, yaw_rad: float, flying: np.ndarray):
+    def update(self, t: float, command: np.ndarray, achieved, yaw_rad: float, flying: np.ndarray, measured=None):
+        """One control step: ``command`` (N, 3) m/s² as the law asked, ``achieved``
+        (:class:`~swarmshape.sim.dynamics.point_mass.Achieved`) what flies, ``flying`` (N,) bool;
+        ``measured`` the rotor speeds (N, 4) rad/s and tilt (N,) rad a rigid-body model really flew
+        with (else they follow from ``achieved`` through the X-quadrotor's mixer)."""
         ids = np.nonzero(flying)[0]
         self.rotor_speed_max[:] = np.nan
         if ids.size == 0:
             return
-        omega, saturated, tilt = actuator_commands(accel[ids], self.mass_kg, yaw_rad, self.params)
+        if measured is None:
+            omega, saturated, tilt = actuator_commands(achieved.accel[ids], self.mass_kg, yaw_rad, self.params)
+        else:
+            omega, tilt = measured[0][ids], measured[1][ids]
+            saturated = np.zeros(ids.size, dtype=bool)
         fastest = omega.max(axis=1)
         self.rotor_speed_max[ids] = fastest
         self.drone_steps += ids.size
-        self.saturated_steps += int(saturated.sum())
-        k = int(np.argmax(fastest))
-        if fastest[k] > self.fastest[0]:
-            self.fastest = (float(fastest[k]), t, int(ids[k]))
-        k = int(np.argmax(tilt))
-        if tilt[k] > self.steepest[0]:
-            self.steepest = (float(tilt[k]), t, int(ids[k]))
+        self.saturated_steps += int((saturated | achieved.thrust_limited[ids]).sum())
+        cut = np.where(achieved.cut[ids], np.linalg.norm(command[ids] - achieved.accel[ids], axis=1), 0.0)
+        self.cut_steps += int(achieved.cut[ids].sum())
+        self.cut_total_mps2 += float(cut.sum())
+        self.fastest = _larger(self.fastest, fastest, t, ids)
+        self.steepest = _larger(self.steepest, tilt, t, ids)
+        self.largest_cut = _larger(self.largest_cut, cut, t, ids)
 
     def report(self) -> dict:
         """The ``actuators`` section of ``summary.json``."""
@@ -138,4 +151,15 @@ class ActuatorLog:
             "saturated_drone_steps": self.saturated_steps, "drone_steps": self.drone_steps,
             "max_tilt_deg": float(np.degrees(self.steepest[0])), "max_tilt_at_s": self.steepest[1],
             "max_tilt_drone": self.steepest[2],
+            "cut_fraction": self.cut_steps / self.drone_steps if self.drone_steps else 0.0,
+            "cut_drone_steps": self.cut_steps,
+            "mean_cut_mps2": self.cut_total_mps2 / self.cut_steps if self.cut_steps else 0.0,
+            "max_cut_mps2": self.largest_cut[0], "max_cut_at_s": self.largest_cut[1],
+            "max_cut_drone": self.largest_cut[2],
         }
+
+
+def _larger(best: tuple, values: np.ndarray, t: float, ids: np.ndarray) -> tuple:
+    """``(value, t, drone)``: the larger of ``best`` and the largest of ``values`` (for ``ids``) now."""
+    k = int(np.argmax(values))
+    return (float(values[k]), t, int(ids[k])) if values[k] > best[0] else best

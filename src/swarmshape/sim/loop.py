@@ -8,7 +8,10 @@ order — faults, the leader's state over the link, sensing, the formation and i
 safety filter — and the accelerations are held until the next control step (zero-order hold) and
 run through the actuator chain (thrust, attitude, X-quadrotor rotor speeds,
 :class:`~swarmshape.sim.actuators.ActuatorLog`); the point masses are integrated exactly for that
-constant acceleration plus any wind. Drone 0 starts as the leader.
+constant acceleration plus any wind. What is integrated is what the vehicle can fly: the command
+projected into the thrust cone (:class:`~swarmshape.sim.dynamics.ThrustCone`, unless
+``dynamics.thrust_cone = false``); both are recorded (``accel``, ``accel_achieved``). Drone 0
+starts as the leader; while it flies the plan exactly it is outside the cone.
 
 Spares: a formation with fewer slots than followers gets parking places (:class:`~.setup.Setup`);
 recorded ``slot_of`` is -1 for a spare, and its ``slot_position`` is its parking place.
@@ -30,7 +33,7 @@ from swarmshape.model import Scenario
 from swarmshape.safety import SafetyMonitor
 from swarmshape.sim import stages
 from swarmshape.sim.actuators import GRAVITY_MPS2, ActuatorLog, thrust_vector
-from swarmshape.sim.dynamics import SwarmState, step
+from swarmshape.sim.dynamics import Achieved, SwarmState, achieved_acceleration, step
 from swarmshape.sim.faults import LeaderLink, Wind
 from swarmshape.sim.matching_policy import MatchingPolicy
 from swarmshape.sim.recorder import choose_recorder
@@ -50,6 +53,13 @@ class _RunState:
         link_rng, wind_rng, self.loss_rng = (np.random.default_rng(q) for q in np.random.SeedSequence([s.seed, 1]).spawn(3))
         self.link_rng = link_rng
         self.state = SwarmState(0.0, *initial_state(s, setup.plan, rng))
+        self.quadrotors = None  # the rigid bodies' state when dynamics.model = "quadrotor"
+        self.measured_rotors = None  # (rotor speeds (N, 4) rad/s, tilt (N,) rad) the quadrotors last flew with
+        if setup.quadrotor is not None:
+            hover = setup.quadrotor.hover_state(self.state.position)
+            hover.velocity[:] = self.state.velocity
+            self.quadrotors = hover
+            self.measured_rotors = (hover.rotor_speeds.copy(), np.zeros(n))
         self.link = LeaderLink(s.link.delay_s, s.link.loss_probability, link_rng, *setup.plan.state(0.0))
         self.wind = Wind(s.wind.constant_mps2, s.wind.gust_mps2, s.wind.gust_time_s, n, wind_rng)
         self.fleet = stages.Fleet(np.ones(n, dtype=bool))
@@ -57,7 +67,8 @@ class _RunState:
         self.matching = MatchingPolicy(s.assignment, n)
         self.monitor = SafetyMonitor(n, setup.limits)
         self.actuators = ActuatorLog(n, s.vehicle.mass_kg, setup.rotors)
-        self.accel = np.zeros((n, 3))
+        self.accel = np.zeros((n, 3))  # commanded, m/s², world
+        self.achieved = Achieved(self.accel, np.zeros(n, dtype=bool), np.zeros(n, dtype=bool))  # what flies
         self.slot_now = np.full((n, 3), np.nan)
         self.n_slots = 0  # slots of the active formation; indices from here on are parking places for spares
         self.phases, self.faults, self.transitions = [], [], []
@@ -70,8 +81,8 @@ class _RunState:
         return np.where(slot_of < self.n_slots, slot_of, -1)
 
     def net_accel(self, dt: float) -> np.ndarray:
-        """Commanded acceleration plus wind for flying drones; free fall for lost ones (m/s², world)."""
-        accel = self.accel
+        """The acceleration flown plus wind for flying drones; free fall for lost ones (m/s², world)."""
+        accel = self.achieved.accel
         if self.wind.active:
             accel = accel + self.wind.step(dt)
         if not self.fleet.alive.all():
@@ -86,7 +97,7 @@ def _control_step(setup: Setup, run: _RunState, t: float):
     faults = stages.apply_faults(run.fleet, setup, run.losses_done, t, position, run.loss_rng)
     run.fleet, run.losses_done = faults.fleet, faults.losses_done
     run.faults.extend(faults.records)
-    truth = stages.leader_truth(run.fleet, setup, t, position, velocity, run.accel)
+    truth = stages.leader_truth(run.fleet, setup, t, position, velocity, run.achieved.accel)
     if truth is not None:
         run.link.send(t, *truth)
     sensed = stages.sense(run.link.estimate(t), run.fleet.followers(), position, velocity, s.link.position_noise_m,
@@ -145,7 +156,8 @@ def simulate(scenario: Scenario, *, progress=None, recorder=None, record: str = 
     ValueError
         ``record`` is not one of the three, or ``"stream"`` without a ``recording_path``.
     """
-    make_recorder = recorder or choose_recorder(scenario, record, recording_path)
+    make_recorder = choose_recorder(scenario, record, recording_path)  # checks record and its path
+    make_recorder = recorder or make_recorder
     wall_start = time.perf_counter()
     assign(np.zeros((2, 3)), np.eye(3)[:2])  # load the compiled solver so solve times exclude it
     setup = Setup.from_scenario(scenario)
@@ -170,17 +182,23 @@ def simulate(scenario: Scenario, *, progress=None, recorder=None, record: str = 
             if k % control_every == 0:
                 run.monitor.end_interval(t, run.state.position, run.state.velocity)  # separation, continuously
                 _control_step(setup, run, t)
+                flown = run.fleet.alive.copy()
                 if run.fleet.leader_kinematic:
                     run.accel[0] = a_leader
-                run.actuators.update(t, run.accel, run.yaw, run.fleet.alive)
+                    flown[0] = False  # the plan's leader flies its plan exactly
+                if run.quadrotors is None:  # a quadrotor's achieved acceleration comes from flying it
+                    run.achieved = achieved_acceleration(run.accel, setup.cone, flown)
+                run.actuators.update(t, run.accel, run.achieved, run.yaw, run.fleet.alive, run.measured_rotors)
             position, velocity, alive = run.state.position, run.state.velocity, run.fleet.alive
-            run.monitor.update(t, position, velocity, run.accel, None if alive.all() else alive)
+            run.monitor.update(t, position, velocity, run.achieved.accel, None if alive.all() else alive)
             if previous_position is not None:
                 path_length += np.linalg.norm(position - previous_position, axis=1)
             previous_position = position
             if k % record_every == 0:
                 history.record(t, position=position, velocity=velocity, accel=run.accel,
-                               thrust=thrust_vector(run.accel, s.vehicle.mass_kg, s.vehicle.gravity_compensation),
+                               accel_achieved=run.achieved.accel,
+                               thrust=thrust_vector(run.achieved.accel, s.vehicle.mass_kg,
+                                                    s.vehicle.gravity_compensation),
                                slot_of=run.slots_held(), slot_position=run.slot_now, alive=alive,
                                leader_id=run.fleet.leader, formation_index=setup.names.index(run.phase_key[0]),
                                rotor_speed_max=run.actuators.rotor_speed_max)
@@ -188,16 +206,47 @@ def simulate(scenario: Scenario, *, progress=None, recorder=None, record: str = 
                 progress(t, s.duration_s)
             if k == n_steps:
                 break
-            run.state = step(run.state, run.net_accel(dt), dt, s.vehicle.max_speed_mps, check=False)
+            if run.quadrotors is None:
+                run.state = step(run.state, run.net_accel(dt), dt, s.vehicle.max_speed_mps, check=False)
+            else:
+                run.state = _fly_quadrotors(setup, run, dt)
     except KeyboardInterrupt:
         error = SimulationError(f"interrupted at t = {t:.2f} s", interrupted=True)
     except SimulationError as failure:
         error = failure
+        if not np.isfinite(run.state.position).all():  # the monitor sees it: separation cannot be shown
+            run.monitor.update(t, run.state.position, run.state.velocity, run.achieved.accel, run.fleet.alive)
     result = _result(setup, run, history, path_length, wall_start, error)
     if error is not None:
         error.partial = result
         raise error
     return result
+
+
+def _fly_quadrotors(setup: Setup, run: _RunState, dt: float) -> SwarmState:
+    """Fly the rigid bodies ``dt`` s under the held commands (controller, mixer, RK4 at the inner
+    rate), then wind as an acceleration on top and free fall for lost drones; stores what flew."""
+    quadrotors = run.quadrotors
+    quadrotors.position[:], quadrotors.velocity[:] = run.state.position, run.state.velocity  # the plan's leader
+    flown, achieved = setup.quadrotor.step(quadrotors, run.accel, run.yaw, dt)
+    position, velocity = flown.position, flown.velocity
+    accel = achieved.accel
+    if run.wind.active:
+        gust = run.wind.step(dt)
+        position += 0.5 * gust * dt * dt
+        velocity += gust * dt
+        accel = accel + gust
+    lost = ~run.fleet.alive
+    if lost.any():
+        fall = step(SwarmState(run.state.t, run.state.position[lost], run.state.velocity[lost]),
+                    np.broadcast_to([0.0, 0.0, -GRAVITY_MPS2], (int(lost.sum()), 3)), dt, check=False)
+        position[lost], velocity[lost] = fall.position, fall.velocity
+        accel = accel.copy()
+        accel[lost] = [0.0, 0.0, -GRAVITY_MPS2]
+    run.quadrotors = flown
+    run.achieved = Achieved(accel, achieved.cut, achieved.saturated)
+    run.measured_rotors = (achieved.rotor_speeds, achieved.tilt)
+    return SwarmState(run.state.t + dt, position.copy(), velocity.copy())
 
 
 def _check_finite(position, velocity, t):
@@ -214,7 +263,8 @@ def _result(setup, run, history, path_length, wall_start, error):
                             {"slot_changes": slot_changes, "close_pairs": close_pairs, "path_length_m": path_length})
     return SimResult(
         scenario=setup.scenario, leader_plan=setup.plan, time=np.asarray(arrays["time"]), position=arrays["position"],
-        velocity=arrays["velocity"], accel=arrays["accel"], thrust=arrays["thrust"], slot_of=arrays["slot_of"],
+        velocity=arrays["velocity"], accel=arrays["accel"], accel_achieved=arrays["accel_achieved"],
+        thrust=arrays["thrust"], slot_of=arrays["slot_of"],
         slot_position=arrays["slot_position"], slot_distance=arrays["slot_distance"],
         leader_id=np.asarray(arrays["leader_id"]), alive=arrays["alive"],
         formation_index=np.asarray(arrays["formation_index"]), formation_names=setup.names, phases=run.phases,

@@ -27,7 +27,8 @@ import numpy as np
 __all__ = ["MemoryRecorder", "StreamRecorder", "open_recording", "choose_recorder", "streams_by_default", "VECTORS",
            "PER_DRONE", "PER_FRAME", "STREAM_MIN_DRONES", "STREAM_MIN_BYTES", "RECORD_CHOICES"]
 
-VECTORS = {"position": "m", "velocity": "m/s", "accel": "m/s^2", "thrust": "N", "slot_position": "m"}
+VECTORS = {"position": "m", "velocity": "m/s", "accel": "m/s^2", "accel_achieved": "m/s^2", "thrust": "N",
+           "slot_position": "m"}
 PER_DRONE = {"slot_distance": ("m", np.float64), "rotor_speed_max": ("rad/s", np.float64),
              "slot_of": ("slot index, -1 none", np.int64), "alive": ("bool", np.bool_)}
 PER_FRAME = {"time": ("s", np.float64), "leader_id": ("drone, -1 none", np.int64),
@@ -134,13 +135,13 @@ def open_recording(path) -> dict:
 
 STREAM_MIN_DRONES = 2000
 STREAM_MIN_BYTES = 256 << 20
-MEMORY_BYTES_PER_DRONE_FRAME = 152  # the in-memory arrays: 5 vectors and 4 per-drone values, 8 bytes each
+MEMORY_BYTES_PER_DRONE_FRAME = 8 * (3 * len(VECTORS) + len(PER_DRONE))  # the in-memory float64 arrays
 RECORD_CHOICES = ("auto", "memory", "stream")
 
 
 def streams_by_default(scenario) -> bool:
     """The ``record = "auto"`` rule: stream from ``STREAM_MIN_DRONES`` drones, or when the
-    in-memory history (152 bytes per drone and frame) would pass ``STREAM_MIN_BYTES``."""
+    in-memory history (``MEMORY_BYTES_PER_DRONE_FRAME`` bytes per drone and frame) would pass ``STREAM_MIN_BYTES``."""
     frames = int(round(scenario.duration_s / scenario.record_period_s)) + 1
     drones = scenario.swarm.n_drones
     return drones >= STREAM_MIN_DRONES or MEMORY_BYTES_PER_DRONE_FRAME * frames * drones > STREAM_MIN_BYTES

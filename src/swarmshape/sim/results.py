@@ -25,7 +25,8 @@ class SimResult:
     ----------
     time : (T,) — s
     position, velocity, accel : (T, N, 3) — m, m/s, m/s^2, world frame (accel: the command)
-    thrust : (T, N, 3) — N, world frame (includes m·g along z with gravity compensation)
+    accel_achieved : (T, N, 3) — m/s^2, world: what flew (the command within the thrust cone)
+    thrust : (T, N, 3) — N, world frame, of what flew (includes m·g along z with gravity compensation)
     slot_of : (T, N) int — follower's slot in the active formation; -1 for leader, lost, spare
     slot_position : (T, N, 3) — m, world: the assigned slot *now*, a spare's parking place (NaN: none)
     slot_distance : (T, N) — m, ``|position - slot_position|`` from the float64 state (NaN: none)
@@ -50,6 +51,7 @@ class SimResult:
     position: np.ndarray
     velocity: np.ndarray
     accel: np.ndarray
+    accel_achieved: np.ndarray
     thrust: np.ndarray
     slot_of: np.ndarray
     slot_position: np.ndarray

@@ -1,6 +1,7 @@
 """What a run fixes before its first step: the leader's plan, the vehicle, the formations, the start.
 
-:class:`Setup` is read-only for the whole run (the scenario and what follows from it alone);
+:class:`Setup` is read-only for the whole run (the scenario and what follows from it alone; its one
+memo, the formations built so far, only caches what :meth:`Setup.formation` would build again);
 :func:`initial_state` draws the start from the scenario's generator. Spares: when a formation has
 fewer slots than there are followers (a CSV), :meth:`Setup.formation` appends parking places
 ``1.1 · 2√2 R`` apart above the formation (:func:`~swarmshape.safety.parking_offsets`), so every
@@ -19,8 +20,9 @@ from swarmshape.model import LeaderPlan, Scenario, custom_formation, heading_yaw
 from swarmshape.safety import PARKING_SPACING, SafetyLimits, parking_offsets
 from swarmshape.sim.actuators import QuadrotorParams
 from swarmshape.sim.control import BrakingGains, VehicleParams
+from swarmshape.sim.dynamics import GeometricController, Quadrotor, RigidQuadrotorParams, ThrustCone
 
-__all__ = ["Setup", "plan_for", "formation_yaw", "initial_state"]
+__all__ = ["Setup", "plan_for", "formation_yaw", "initial_state", "vehicle_notes"]
 
 
 def plan_for(scenario: Scenario) -> LeaderPlan:
@@ -49,7 +51,8 @@ def formation_yaw(scenario: Scenario, formation_name: str, v_leader, previous_ya
 @dataclass(frozen=True, eq=False)
 class Setup:
     """A scenario's fixed parts: ``plan`` (the leader's), ``vehicle``, ``gains``, ``rotors``,
-    ``limits`` (the safety monitor's), ``names`` (formation names in scenario order), the scheduled
+    ``limits`` (the safety monitor's), ``cone`` (what the vehicles can fly; None: unconstrained),
+    ``quadrotor`` (the rigid-body model, None for point masses), ``names`` (formation names in scenario order), the scheduled
     ``losses`` and formation ``events`` sorted by time."""
 
     scenario: Scenario
@@ -58,6 +61,8 @@ class Setup:
     gains: BrakingGains
     rotors: QuadrotorParams
     limits: SafetyLimits
+    cone: ThrustCone | None
+    quadrotor: Quadrotor | None
     names: list
     losses: tuple
     events: tuple
@@ -67,12 +72,14 @@ class Setup:
     def from_scenario(cls, s: Scenario) -> "Setup":
         return cls(
             scenario=s, plan=plan_for(s),
-            vehicle=VehicleParams(s.vehicle.mass_kg, s.vehicle.max_accel_mps2, s.vehicle.max_speed_mps),
+            vehicle=VehicleParams(s.vehicle.mass_kg, law_accel_limit(s), s.vehicle.max_speed_mps),
             gains=BrakingGains(s.control.position_gain_per_s, s.control.velocity_gain_per_s, s.control.braking_fraction),
             rotors=QuadrotorParams(s.vehicle.thrust_coefficient, s.vehicle.drag_coefficient, s.vehicle.arm_length_m,
                                    s.vehicle.max_rotor_speed_radps),
             limits=SafetyLimits(s.safety_distance_m, s.safety.max_speed_mps, s.safety.max_accel_mps2,
                                 s.safety.min_altitude_m, s.safety.max_altitude_m),
+            cone=ThrustCone.from_vehicle(s.vehicle) if s.dynamics.thrust_cone else None,
+            quadrotor=quadrotor_for(s) if s.dynamics.model == "quadrotor" else None,
             names=list(s.formations), losses=tuple(sorted(s.faults.losses, key=lambda e: e.at_s)),
             events=tuple(sorted(s.events, key=lambda e: e.at_s)))
 
@@ -91,6 +98,34 @@ class Setup:
         return self._formations[key]
 
 
+QUADROTOR_INNER_STEP_S = 0.004  # s: the quadrotor's default inner step at most (250 Hz)
+
+
+def quadrotor_inner_step(scenario: Scenario) -> float:
+    """The quadrotor's inner step, s: ``dynamics.inner_step_s``, else the longest step of at most
+    ``QUADROTOR_INNER_STEP_S`` that divides ``dt_s``."""
+    if scenario.dynamics.inner_step_s is not None:
+        return scenario.dynamics.inner_step_s
+    return scenario.dt_s / math.ceil(scenario.dt_s / QUADROTOR_INNER_STEP_S - 1e-9)
+
+
+def quadrotor_for(scenario: Scenario) -> Quadrotor:
+    """The rigid-body quadrotor of a scenario: ``[vehicle]``'s mass and rotor constants, the
+    ``[dynamics]`` inertia, motor lag and rotor drag, idling rotors giving ``min_specific_thrust_mps2``,
+    and a geometric controller within ``vehicle.max_tilt_deg``."""
+    v, d = scenario.vehicle, scenario.dynamics
+    params = RigidQuadrotorParams.from_vehicle(
+        v.mass_kg, v.thrust_coefficient, v.drag_coefficient, v.arm_length_m, v.max_rotor_speed_radps,
+        inertia_kgm2=None if d.inertia_kgm2 is None else np.diag(d.inertia_kgm2).tolist(),
+        motor_time_constant_s=d.motor_time_constant_s, rotor_drag_rate_per_s=d.rotor_drag_per_s,
+        min_rotor_speed_radps=math.sqrt(v.min_specific_thrust_mps2 * v.mass_kg / (4 * v.thrust_coefficient)),
+        name=scenario.name)
+    controller = GeometricController.for_vehicle(params, max_tilt_rad=math.radians(v.max_tilt_deg))
+    control_every = max(1, int(round(scenario.control_period_s / scenario.dt_s)))
+    return Quadrotor(params, controller, control_period_s=control_every * scenario.dt_s,
+                     inner_step_s=quadrotor_inner_step(scenario))
+
+
 def initial_state(scenario: Scenario, plan: LeaderPlan, rng: np.random.Generator):
     """Start positions and velocities (N, 3), m and m/s, world: drone 0 on the plan, the followers
     in a Gaussian cloud around it or scattered around their formation's slots, at its velocity."""
@@ -107,3 +142,34 @@ def initial_state(scenario: Scenario, plan: LeaderPlan, rng: np.random.Generator
         position[1:] = slots[: n - 1] + scenario.swarm.initial_spread_m * rng.standard_normal((n - 1, 3))
     velocity[1:] = v_leader
     return position, velocity
+
+
+def law_accel_limit(scenario: Scenario) -> float:
+    """The acceleration limit (m/s²) the control laws plan with: ``vehicle.max_accel_mps2``, and
+    with the thrust cone no more than it gives from hover in every direction (so the braking law
+    brakes with what the vehicle really has)."""
+    a_max = scenario.vehicle.max_accel_mps2
+    if not scenario.dynamics.thrust_cone:
+        return a_max
+    return min(a_max, *ThrustCone.from_vehicle(scenario.vehicle).reachable_mps2().values())
+
+
+def vehicle_notes(scenario: Scenario) -> list[str]:
+    """Remarks on a scenario's vehicle that are not errors: an ``a_max`` the thrust cone cannot
+    give from hover (sideways, up or down) is cut to what it can."""
+    if not scenario.dynamics.thrust_cone:
+        return []
+    reach = ThrustCone.from_vehicle(scenario.vehicle).reachable_mps2()
+    a_max, law_limit = scenario.vehicle.max_accel_mps2, law_accel_limit(scenario)
+    notes = []
+    short = {way: value for way, value in reach.items() if value < a_max}
+    if short:
+        ways = ", ".join(f"{value:.1f} m/s² {way}" for way, value in short.items())
+        notes.append(f"vehicle.max_accel_mps2 = {a_max:g} m/s² is beyond the thrust cone (tilt <= "
+                     f"{scenario.vehicle.max_tilt_deg:g} deg): from hover it gives {ways}; the control laws plan "
+                     f"with {law_limit:.1f} m/s² and commands are cut to the cone")
+    hovering = scenario.leader.start_m == scenario.leader.target_m
+    if scenario.leader.max_accel_mps2 > law_limit and not hovering:
+        notes.append(f"leader.max_accel_mps2 = {scenario.leader.max_accel_mps2:g} m/s² is more than the followers "
+                     f"can fly ({law_limit:.1f} m/s²): they fall behind their slots while the leader accelerates")
+    return notes

@@ -171,12 +171,13 @@ def choose_formation(setup: Setup, t: float, sensed: Sensed, leader: int, previo
 
 def plan_transition(setup: Setup, t: float, sensed: Sensed, targets: Targets):
     """Transition stage (safe mode): a CAPT plan (:class:`~swarmshape.safety.SafeTransition`) from
-    the measured positions to the formation, in the formation's frame."""
+    the measured positions to the formation, in the formation's frame, timed for the acceleration
+    the control laws may use (``setup.vehicle``: within the thrust cone)."""
     s = setup.scenario
     offsets = (sensed.measured - sensed.p_leader) @ targets.rotation
     room = s.vehicle.max_speed_mps - float(np.linalg.norm(sensed.v_leader))
-    return plan_safe_transition(t, offsets, targets.formation.offsets, s.safety_distance_m, s.vehicle.max_accel_mps2,
-                                room)
+    return plan_safe_transition(t, offsets, targets.formation.offsets, s.safety_distance_m,
+                                setup.vehicle.max_accel_mps2, room)  # what the laws may use: within the cone
 
 
 def lookahead_slots(targets: Targets, sensed: Sensed, lookahead_s: float) -> np.ndarray:
@@ -245,6 +246,7 @@ def safety_filter(setup: Setup, fleet: Fleet, guarded: bool, accel: np.ndarray, 
         return accel
     flying = np.nonzero(fleet.alive)[0]
     if flying.size > 1:
+        accel = accel.copy()
         movable = ~((flying == fleet.leader) & fleet.leader_kinematic)
         accel[flying] = reactive_separation(position[flying], velocity[flying], accel[flying], s.safety_distance_m,
                                             s.vehicle.max_accel_mps2, movable, s.control_period_s)

@@ -1,0 +1,65 @@
+"""Scenarios flown by the rigid-body quadrotor (``dynamics.model = "quadrotor"``), end to end."""
+
+import numpy as np
+import pytest
+
+from swarmshape.cli import main
+from swarmshape.model import ScenarioError, resolve_scenario
+from swarmshape.sim import simulate
+from swarmshape.sim.setup import quadrotor_inner_step
+
+QUAD = ["dynamics.model=quadrotor"]
+SHOW = ["swarm.n_drones=60", "formations.grid.columns=8", "duration_s=12.0", "formations.sphere.radius_m=12.0",
+        "formations.torus.radius_m=12.0", "formations.torus.tube_radius_m=5.0"]
+
+
+@pytest.fixture(scope="module")
+def show():
+    return simulate(resolve_scenario("show16k", SHOW + QUAD))
+
+
+def test_a_quadrotor_show_takes_off_and_stays_apart(show):
+    summary = show.summary()
+    assert summary["completed"] and summary["close_pairs"] == 0
+    assert summary["safety"]["checks"]["separation"]
+    assert summary["actuators"]["max_tilt_deg"] <= show.scenario.vehicle.max_tilt_deg + 5.0  # attitude, not command
+    z = np.asarray(show.position)[:, 1:, 2]
+    assert z[0].max() < 1.0 and z[-1].min() > 20.0  # lifting off the ground grid towards the sphere
+    transition = summary["transitions"][0]
+    assert transition["capt_precondition"]
+
+
+def test_the_quadrotor_flies_differently_from_the_point_mass(show):
+    point_mass = simulate(resolve_scenario("show16k", SHOW))
+    difference = np.abs(np.asarray(show.position) - np.asarray(point_mass.position)).max()
+    assert 1e-4 < difference < 1.0  # it lags the commands a little (at 4 m/s² and 12 m/s), not wildly
+    command, flown = np.asarray(show.accel)[:, 1:], np.asarray(show.accel_achieved)[:, 1:]
+    assert np.abs(command - flown).max() > 1e-3  # what flew is the rigid body's, not the command
+
+
+def test_inner_step_defaults_to_at_most_4_ms_dividing_dt():
+    assert quadrotor_inner_step(resolve_scenario("exp2", QUAD)) == pytest.approx(0.01 / 3)
+    assert quadrotor_inner_step(resolve_scenario("show16k", QUAD)) == pytest.approx(0.004)
+
+
+@pytest.mark.parametrize("override, field", [
+    ("dynamics.inner_step_s=0.003", "dynamics.inner_step_s: 0.003 s does not divide dt_s"),
+    ("dynamics.motor_time_constant_s=0", "dynamics.motor_time_constant_s"),
+    ("dynamics.inertia_kgm2=[0.1, 0.0, 0.2]", "dynamics.inertia_kgm2.1"),
+    ("dynamics.thrust_cone=false", "dynamics: thrust_cone: a quadrotor always flies within its thrust cone"),
+])
+def test_bad_quadrotor_settings_are_one_line_errors(override, field, capsys):
+    with pytest.raises(ScenarioError) as error:
+        resolve_scenario("exp2", QUAD + [override])
+    assert any(problem.startswith(field) for problem in error.value.problems), error.value.problems
+    assert main(["run", "exp2", "--quiet", "--no-figures", "--out", "/nonexistent", "--set", QUAD[0],
+                 "--set", override]) == 2
+    assert capsys.readouterr().err.count("\n") == 1
+
+
+def test_a_quadrotor_run_exports_to_skybrush(tmp_path):
+    out = tmp_path / "run"
+    assert main(["run", "show16k", "--quiet", "--no-figures", "--out", str(out)]
+                + [x for o in SHOW[:2] + ["duration_s=3.0"] + QUAD for x in ("--set", o)]) == 0
+    assert main(["export", str(out), "--format", "skybrush", "--out", str(tmp_path / "show.zip")]) == 0
+    assert (tmp_path / "show.zip").stat().st_size > 0
