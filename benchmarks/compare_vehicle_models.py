@@ -4,8 +4,9 @@ Run:  python benchmarks/compare_vehicle_models.py [--scenarios exp1 exp2] [--mod
 
 Models: ``paper`` — the paper's point mass, any acceleration up to a_max in any direction
 (``dynamics.thrust_cone = false``); ``cone`` — the point mass flying only what its thrust cone
-allows (the default); ``quadrotor`` — the rigid-body quadrotor (``dynamics.model = "quadrotor"``),
-where the scenario schema offers it. For each: follower 1's per-axis convergence (the paper's
+allows (the default); ``quadrotor`` — the rigid-body quadrotor (``dynamics.model = "quadrotor"``)
+without rotor drag; ``quadrotor+drag`` — with the default rotor drag (0.3 /s at hover), which at
+the experiments' 200 m/s is a 60 m/s² brake no 45° cone can hold against. For each: follower 1's per-axis convergence (the paper's
 Figure 5: 7, 3, 2 s in Experiment 1), the assembly time of the last phase (every follower within
 tolerance for good), the closest approach, the largest tilt, the share of drone-steps whose
 command was cut, and the wall time. One process, same seeds.
@@ -18,7 +19,9 @@ import argparse
 from swarmshape.model import ScenarioError, resolve_scenario
 from swarmshape.sim import simulate
 
-MODELS = {"paper": ["dynamics.thrust_cone=false"], "cone": [], "quadrotor": ["dynamics.model=quadrotor"]}
+MODELS = {"paper": ["dynamics.thrust_cone=false"], "cone": [],
+          "quadrotor": ["dynamics.model=quadrotor", "dynamics.rotor_drag_per_s=0"],
+          "quadrotor+drag": ["dynamics.model=quadrotor"]}
 
 
 def row(scenario_name: str, model: str) -> str | None:

@@ -25,8 +25,8 @@ def test_a_quadrotor_show_takes_off_and_stays_apart(show):
     assert summary["actuators"]["max_tilt_deg"] <= show.scenario.vehicle.max_tilt_deg + 5.0  # attitude, not command
     z = np.asarray(show.position)[:, 1:, 2]
     assert z[0].max() < 1.0 and z[-1].min() > 20.0  # lifting off the ground grid towards the sphere
-    transition = summary["transitions"][0]
-    assert transition["capt_precondition"]
+    transition = [t for t in summary["transitions"] if t["at_s"] == 5.0][0]  # grid -> sphere
+    assert transition["capt_precondition"] and transition["duration_s"] > 10
 
 
 def test_the_quadrotor_flies_differently_from_the_point_mass(show):
@@ -63,3 +63,16 @@ def test_a_quadrotor_run_exports_to_skybrush(tmp_path):
                 + [x for o in SHOW[:2] + ["duration_s=3.0"] + QUAD for x in ("--set", o)]) == 0
     assert main(["export", str(out), "--format", "skybrush", "--out", str(tmp_path / "show.zip")]) == 0
     assert (tmp_path / "show.zip").stat().st_size > 0
+
+
+def test_safe_transitions_report_how_far_the_vehicles_were_from_the_reference(show, tmp_path, capsys):
+    """CAPT's proof assumes perfect tracking: the worst tracking error of each transition is measured."""
+    transition = show.summary()["transitions"][1]
+    assert transition["at_s"] == 5.0 and 0 < transition["max_tracking_error_m"] < show.scenario.safety_distance_m / 2
+    point_mass = simulate(resolve_scenario("show16k", SHOW)).summary()["transitions"][1]
+    assert transition["max_tracking_error_m"] > point_mass["max_tracking_error_m"]  # attitude and motor lag
+    from swarmshape.io import write_summary
+
+    write_summary(show.summary(), tmp_path)
+    main(["check", str(tmp_path)])
+    assert "worst tracking error" in capsys.readouterr().out

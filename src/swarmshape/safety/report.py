@@ -56,6 +56,11 @@ def format_safety(summary: dict) -> str:
                          f"({actuators['cut_drone_steps']}), mean {actuators['mean_cut_mps2']:.2f} m/s², largest "
                          f"{actuators['max_cut_mps2']:.2f} m/s² (drone {actuators['max_cut_drone']} at "
                          f"t = {_fmt(actuators['max_cut_at_s'], 's')})")
+    for plan in summary.get("transitions", []):
+        tracking = plan.get("max_tracking_error_m")
+        lines.append(f"safe transition at {plan['at_s']:.2f} s: {plan['route']}, {plan['duration_s']:.1f} s, CAPT "
+                     f"precondition {'holds' if plan['capt_precondition'] else 'FAILS'}"
+                     + ("" if tracking is None else f"; worst tracking error {tracking:.3f} m (the proof assumes 0)"))
     for fault in summary.get("faults", []):
         what = f"lost {fault['lost']}" if fault["lost"] else f"drone {fault['new_leader']} promoted to leader"
         lines.append(f"fault at {fault['at_s']:.2f} s: {what}; recovered after {_fmt(fault['recovery_s'], 's')}")

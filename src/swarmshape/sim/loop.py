@@ -109,13 +109,15 @@ def _control_step(setup: Setup, run: _RunState, t: float):
     if s.assignment.transition == "safe" and targets.key != run.transition_key:
         run.transition_key = targets.key
         run.transition = stages.plan_transition(setup, t, sensed, targets)
-        run.transitions.append(run.transition.report())
+        run.transitions.append({**run.transition.report(), "max_tracking_error_m": 0.0})
         run.matching.adopt(t, targets.key, sensed.followers, run.transition.slot_of)
         run.guarded = not run.transition.precondition_holds
     if run.transition is not None and run.transition.done(t):
         run.transition = None
     if run.transition is not None:
         ref = stages.transition_reference(run.transition, t, sensed, targets)
+        report = run.transitions[-1]  # how far the vehicles are from CAPT's reference (its proof assumes 0)
+        report["max_tracking_error_m"] = max(report["max_tracking_error_m"], stages.tracking_error(ref, sensed))
     else:
         ahead = stages.lookahead_slots(targets, sensed, s.assignment.lookahead_s)
         slot_of = run.matching.update(t, targets.key, sensed.followers, sensed.measured, ahead)

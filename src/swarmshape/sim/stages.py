@@ -26,7 +26,7 @@ from swarmshape.sim.setup import Setup, formation_yaw
 
 __all__ = ["Fleet", "Faults", "Sensed", "Targets", "Reference", "apply_faults", "leader_truth", "sense",
            "choose_formation", "plan_transition", "lookahead_slots", "transition_reference", "slot_reference",
-           "control_law", "still_guarded", "safety_filter"]
+           "control_law", "still_guarded", "safety_filter", "tracking_error"]
 
 _TIME_SLACK_S = 1e-9  # an event scheduled at t happens at the control step at t despite rounding
 
@@ -191,6 +191,13 @@ def transition_reference(transition, t: float, sensed: Sensed, targets: Targets)
     offsets, d_offsets, dd_offsets = transition.reference(t)
     return Reference(p_leader + offsets @ rotation.T, sensed.v_leader + d_offsets @ rotation.T,
                      sensed.a_leader + dd_offsets @ rotation.T, p_leader + transition.goal_offsets @ rotation.T)
+
+
+def tracking_error(ref: Reference, sensed: Sensed) -> float:
+    """The largest distance (m) of a follower from its reference position now (0 for none)."""
+    if sensed.followers.size == 0:
+        return 0.0
+    return float(np.sqrt(np.einsum("ij,ij->i", ref.goal - sensed.measured, ref.goal - sensed.measured).max()))
 
 
 def slot_reference(targets: Targets, sensed: Sensed, slot_of: np.ndarray, ahead: np.ndarray, lookahead_s: float,
