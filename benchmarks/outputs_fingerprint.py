@@ -3,6 +3,9 @@
     python benchmarks/outputs_fingerprint.py --write benchmarks/outputs_fingerprint.json   # before
     python benchmarks/outputs_fingerprint.py --check benchmarks/outputs_fingerprint.json   # after
 
+The committed baseline was taken on the code with the thrust cone as the default (after the
+sub-package re-layout, which it proved bit-identical: 144 of 144 against the baseline before it).
+
 Runs, through the CLI as a user would: Experiments 1 and 2 (built in), ``scenarios/exp3-drone-loss.toml``,
 ``scenarios/exp4-leader-failover.toml`` (full length), and Experiment 1 at 2,000 drones for 2 s, which streams
 its histories to ``trajectories.h5`` (the library's rule from 2,000 drones); also Experiment 1 under the paper's law, Experiment 2 with safe (CAPT)
