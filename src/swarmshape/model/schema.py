@@ -144,6 +144,10 @@ class AssignmentConfig(_Model):
     hysteresis_m: NonNegative = 0.0  # m: a new optimum must shorten the total (sum), root-sum-square (sum_squared) or longest (bottleneck) distance by more
     lookahead_s: Positive = 1.0
     transition: Literal["direct", "safe"] = "direct"
+    #: what the slots at t + lookahead_s are matched with: "paper" — the drones' positions now (the
+    #: paper's Step 1); "predicted" — their positions predicted at t + lookahead_s (p + v·Δt), so a
+    #: drone on its slot is 0 from it and lines along the heading no longer tie exactly
+    compare: Literal["paper", "predicted"] = "paper"
 
 
 class ControlConfig(_Model):

@@ -120,7 +120,8 @@ def _control_step(setup: Setup, run: _RunState, t: float):
         report["max_tracking_error_m"] = max(report["max_tracking_error_m"], stages.tracking_error(ref, sensed))
     else:
         ahead = stages.lookahead_slots(targets, sensed, s.assignment.lookahead_s)
-        slot_of = run.matching.update(t, targets.key, sensed.followers, sensed.measured, ahead)
+        matched = stages.matched_positions(sensed, s.assignment.lookahead_s, s.assignment.compare)
+        slot_of = run.matching.update(t, targets.key, sensed.followers, matched, ahead)
         ref = stages.slot_reference(targets, sensed, slot_of, ahead, s.assignment.lookahead_s, s.control.law == "paper")
     run.slot_now[:] = np.nan
     run.slot_now[sensed.followers] = ref.slot_now

@@ -26,7 +26,7 @@ from swarmshape.sim.setup import Setup, formation_yaw
 
 __all__ = ["Fleet", "Faults", "Sensed", "Targets", "Reference", "apply_faults", "leader_truth", "sense",
            "choose_formation", "plan_transition", "lookahead_slots", "transition_reference", "slot_reference",
-           "control_law", "still_guarded", "safety_filter", "tracking_error"]
+           "control_law", "still_guarded", "safety_filter", "tracking_error", "matched_positions"]
 
 _TIME_SLACK_S = 1e-9  # an event scheduled at t happens at the control step at t despite rounding
 
@@ -191,6 +191,14 @@ def transition_reference(transition, t: float, sensed: Sensed, targets: Targets)
     offsets, d_offsets, dd_offsets = transition.reference(t)
     return Reference(p_leader + offsets @ rotation.T, sensed.v_leader + d_offsets @ rotation.T,
                      sensed.a_leader + dd_offsets @ rotation.T, p_leader + transition.goal_offsets @ rotation.T)
+
+
+def matched_positions(sensed: Sensed, lookahead_s: float, compare: str) -> np.ndarray:
+    """(K, 3) m, world: what the look-ahead slots are matched with — the measured positions now
+    (``compare = "paper"``, the paper's Step 1) or predicted at ``t + lookahead_s`` (``"predicted"``)."""
+    if compare == "paper":
+        return sensed.measured
+    return sensed.measured + sensed.velocity * lookahead_s
 
 
 def tracking_error(ref: Reference, sensed: Sensed) -> float:
