@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-GRAVITY_MPS2 = 9.80665
+from swarmshape.model import GRAVITY_MPS2
 #: RotorPy's ``Multirotor`` uses g = 9.81 m/s² (hard-coded); :meth:`from_rotorpy` keeps it.
 ROTORPY_GRAVITY_MPS2 = 9.81
 
