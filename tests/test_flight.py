@@ -61,6 +61,33 @@ def test_braking_law_respects_limit_and_holds_slot():
     np.testing.assert_allclose(a[0], slot_a)
 
 
+def test_braking_law_keeps_the_vertical_part_first():
+    """A follower that cannot keep up sideways still brakes its descent: the cap keeps a_z first."""
+    params = VehicleParams(max_accel_mps2=7.8)
+    position, velocity = np.array([[0.0, 0.0, 50.0]]), np.array([[0.0, 0.0, -40.0]])   # 50 m above, falling fast
+    slot_accel = np.array([-10.0, 0.0, 0.0])                                         # the leader brakes harder
+    accel = braking_law(position, velocity, np.zeros((1, 3)), np.zeros(3), slot_accel, params)
+    assert accel[0, 2] == pytest.approx(7.8)                      # full upward braking
+    assert np.linalg.norm(accel[0]) <= 7.8 + 1e-9 and abs(accel[0, 0]) < 1e-6
+    slow = np.array([[0.0, 0.0, -23.0]])  # just faster than the braking curve: a small vertical part
+    gentle = braking_law(position, slow, np.zeros((1, 3)), np.zeros(3), slot_accel, params)
+    vertical = 8.0 * (-np.sqrt(2 * 0.7 * 7.8 * 50.0) + 23.0)  # k_v (v_cmd - v), not rescaled: it fits
+    assert gentle[0, 2] == pytest.approx(vertical) and -7.8 < vertical < 0
+    assert gentle[0, 0] == pytest.approx(-np.sqrt(7.8**2 - vertical**2))  # the horizontal part gets the rest
+
+
+def test_experiment_2_followers_do_not_dive_below_their_lines():
+    """Experiment 2 with the thrust cone: the circle 100 m above descends to lines level with the
+    leader while the leader brakes at 10 m/s² (more than the cone gives); capping the whole vector
+    starved the vertical braking and followers fell 960 m below the leader."""
+    from swarmshape.model import resolve_scenario
+    from swarmshape.sim.loop import simulate
+
+    result = simulate(resolve_scenario("exp2", ["duration_s=50", "swarm.n_drones=40"]))
+    below = result.position[:, 1:, 2] - result.position[:, :1, 2]
+    assert below.min() > -20.0
+
+
 @pytest.mark.parametrize("law", ["paper", "braking"])
 def test_single_follower_converges_and_braking_does_not_overshoot(law):
     params = VehicleParams(max_accel_mps2=20.0)
@@ -143,10 +170,11 @@ def test_every_run_drives_the_actuator_chain(tmp_path, capsys):
         force = result.accel_achieved[frame] * 5.0 + [0.0, 0.0, 5.0 * GRAVITY_MPS2]  # m (a + g) of what flew
         thrust, _, _ = attitude_from_thrust(force, 0.0)
         omega, _ = rotor_speeds(thrust, params)
-        np.testing.assert_allclose(result.rotor_speed_max[frame], omega.max(axis=1), rtol=1e-12)
+        np.testing.assert_allclose(result.rotor_speed_max[frame, 1:], omega.max(axis=1)[1:], rtol=1e-12)
+        assert np.isnan(result.rotor_speed_max[frame, 0])  # the plan's leader flies its plan: no vehicle figures
     actuators = result.summary()["actuators"]
     assert actuators["max_rotor_speed_radps"] >= np.nanmax(result.rotor_speed_max) > 0
-    assert actuators["saturated_fraction"] == 0.0 and actuators["drone_steps"] == 12 * 41
+    assert actuators["saturated_fraction"] == 0.0 and actuators["drone_steps"] == 11 * 41
     # the tilt of m (a + g) from vertical, seen at the recorded frames, is a lower bound of the run's maximum
     force = result.accel_achieved * 5.0 + [0.0, 0.0, 5.0 * GRAVITY_MPS2]
     tilt = np.degrees(np.arccos(force[..., 2] / np.linalg.norm(force, axis=2)))

@@ -189,6 +189,36 @@ def test_mixer_clips_at_the_rotor_limits():
     assert np.allclose(command[0], VEHICLE.max_rotor_speed_radps) and np.allclose(command[1], 0.0)
 
 
+@pytest.mark.parametrize("airspeed_z", [-40.0, 0.0, 30.0, 120.0])
+def test_mixer_inverts_each_rotors_thrust_with_its_inflow(airspeed_z):
+    """Rotor thrust ``k_f ω² - k_z ω u_z`` (the model's) equals the allocated share of the wrench."""
+    dragged = RigidQuadrotorParams.from_vehicle(5.0, 2.0e-4, 3.0e-6, 0.25, 1500.0, rotor_drag_rate_per_s=0.3)
+    assert dragged.induced_inflow_coefficient > 0
+    wrench = np.array([[60.0, 0.5, -0.3, 0.0]])
+    command, saturated = mix(wrench[:, 0], wrench[:, 1:], dragged, airspeed_z=np.array([airspeed_z]))
+    per_rotor = (dragged.thrust_coefficient * command ** 2
+                 - dragged.induced_inflow_coefficient * airspeed_z * command)[0]
+    assert not saturated[0]
+    np.testing.assert_allclose(dragged.allocation_matrix[:3] @ per_rotor, wrench[0, :3], rtol=1e-9, atol=1e-9)
+    # the rising branch: more speed, more thrust, so roll and pitch keep their sign
+    assert (2 * dragged.thrust_coefficient * command[0] - dragged.induced_inflow_coefficient * airspeed_z > 0).all()
+
+
+def test_fast_flight_with_rotor_drag_does_not_tumble():
+    """At 200 m/s with the default rotor drag (0.3 /s) the inflow reverses ``dT/dω`` below
+    ``ω* = k_z u_z / (2 k_f)``; a mixer inverting ``k_f ω²`` alone flipped the vehicle (166°)."""
+    dragged = RigidQuadrotorParams.from_vehicle(5.0, 2.0e-4, 3.0e-6, 0.25, 1500.0, rotor_drag_rate_per_s=0.3)
+    vehicle = Quadrotor(dragged, GeometricController.for_vehicle(dragged), control_period_s=0.05, inner_step_s=0.0025)
+    state = vehicle.hover_state(np.zeros((1, 3)))
+    state.velocity[:] = [200.0, 0.0, 0.0]
+    worst = 0.0
+    for _ in range(100):
+        state, achieved = vehicle.step(state, np.array([[50.0, 0.0, 0.0]]), np.zeros(1), 0.05)
+        worst = max(worst, math.degrees(achieved.tilt[0]))
+    assert worst <= 46.0
+    assert np.isfinite(state.position).all()
+
+
 def test_saturation_acts_on_the_flight():
     """The same climb command with a lower rotor limit climbs less, and says so."""
     limited = RigidQuadrotorParams.from_vehicle(5.0, 2.0e-4, 3.0e-6, 0.25, 1.4 * VEHICLE.hover_rotor_speed_radps)

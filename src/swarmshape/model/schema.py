@@ -148,6 +148,12 @@ class AssignmentConfig(_Model):
     #: paper's Step 1); "predicted" — their positions predicted at t + lookahead_s (p + v·Δt), so a
     #: drone on its slot is 0 from it and lines along the heading no longer tie exactly
     compare: Literal["paper", "predicted"] = "paper"
+    #: m: a safe transition is planned for the safety distance plus twice this margin, so that its
+    #: proof covers followers whose tracking errors spread up to the margin (the plan reports the
+    #: spread it tolerates, ``tolerated_spread_m``, and the run the spread measured); dense
+    #: formations leave little room (show16k's 3 m grid: 0.037 m) and past it the plan's
+    #: precondition fails and the reactive layer takes over
+    tracking_margin_m: NonNegative = 0.0
 
 
 class ControlConfig(_Model):

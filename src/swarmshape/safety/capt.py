@@ -92,6 +92,23 @@ class SafeTransition:
     min_leader_clearance_m: float
     lift_m: float = 0.0
     expansion: float = 1.0
+    safety_distance_m: float = 0.0
+
+    @property
+    def tolerated_spread_m(self) -> float:
+        """m: how far the followers' tracking errors may spread with the safety distance still kept.
+
+        The proof's bound with the plan's actual gaps ``g`` (starts and goals) instead of ``2√2 R``:
+        the references of two drones stay ``>= g / √2`` apart. With tracking errors
+        ``e_i = p_i - ref_i`` all within ``r`` of a common vector (a lag the whole formation shares
+        costs nothing), two drones are ``>= g / √2 - 2r`` apart: safe while ``r <= (g / √2 - 2R) / 2``.
+        Zero when the precondition fails. (The leader: a drone is ``>= c - |e_i|`` from it when its
+        segments clear it by ``c``; that distance is in the continuous separation check.)
+        """
+        if not self.precondition_holds:
+            return 0.0
+        gap = min(self.min_start_gap_m, self.min_goal_gap_m) / math.sqrt(2)
+        return max(0.0, (gap - self.safety_distance_m) / 2)
 
     @property
     def start_offsets(self) -> np.ndarray:
@@ -128,7 +145,7 @@ class SafeTransition:
                 "legs": len(self.leg_durations_s), "lift_m": self.lift_m, "expansion": self.expansion,
                 "capt_precondition": bool(self.precondition_holds),
                 "min_start_gap_m": self.min_start_gap_m, "min_goal_gap_m": self.min_goal_gap_m,
-                "min_leader_clearance_m": self.min_leader_clearance_m}
+                "min_leader_clearance_m": self.min_leader_clearance_m, "tolerated_spread_m": self.tolerated_spread_m}
 
 
 def _min_gap(points) -> float:
@@ -221,7 +238,8 @@ def _detour(starts, goals, clearance_m, max_accel_mps2, speed_room_mps):
 
 
 def plan_safe_transition(t: float, start_offsets, slot_offsets, safety_distance_m: float,
-                         max_accel_mps2: float, speed_room_mps: float = math.inf) -> SafeTransition:
+                         max_accel_mps2: float, speed_room_mps: float = math.inf,
+                         tracking_margin_m: float = 0.0) -> SafeTransition:
     """Assign by squared distance and plan the legs; check every condition of the proof.
 
     Parameters
@@ -233,6 +251,8 @@ def plan_safe_transition(t: float, start_offsets, slot_offsets, safety_distance_
     safety_distance_m : float — m, ``2R``
     max_accel_mps2 : float — m/s^2, the followers' limit (the profile uses ``ACCEL_SHARE`` of it)
     speed_room_mps : float — m/s, how much faster than the leader a follower may fly
+    tracking_margin_m : float — m, plan for ``safety_distance_m + 2 · tracking_margin_m`` so that
+        the proof still holds for tracking errors spread up to this margin (``tolerated_spread_m``)
 
     Returns
     -------
@@ -244,6 +264,9 @@ def plan_safe_transition(t: float, start_offsets, slot_offsets, safety_distance_
     """
     start_offsets = np.asarray(start_offsets, float)
     slot_offsets = np.asarray(slot_offsets, float)
+    if not (math.isfinite(tracking_margin_m) and tracking_margin_m >= 0):
+        raise ValueError(f"tracking_margin_m: must be a finite number >= 0, got {tracking_margin_m!r}")
+    kept_m, safety_distance_m = safety_distance_m, safety_distance_m + 2 * tracking_margin_m
     need = math.sqrt(2) * safety_distance_m  # 2√2 R
     n_slots = slot_offsets.shape[0]
     spares = start_offsets.shape[0] - n_slots
@@ -255,7 +278,8 @@ def plan_safe_transition(t: float, start_offsets, slot_offsets, safety_distance_
     start_gap, goal_gap = _min_gap(start_offsets), _min_gap(goals)
     gaps_hold = min(start_gap, goal_gap) >= need * (1 - 1e-9)  # rounding of positions that sit exactly 2√2 R apart
     direct_clearance = leader_clearance(start_offsets, goals)
-    common = dict(slot_of=slot_of, min_start_gap_m=start_gap, min_goal_gap_m=goal_gap)
+    common = dict(slot_of=slot_of, min_start_gap_m=start_gap, min_goal_gap_m=goal_gap,
+                  safety_distance_m=float(kept_m))
 
     def leg(length):
         return _leg_time(length, max_accel_mps2, speed_room_mps)

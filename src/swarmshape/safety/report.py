@@ -57,11 +57,22 @@ def format_safety(summary: dict) -> str:
                          f"{actuators['max_cut_mps2']:.2f} m/s² (drone {actuators['max_cut_drone']} at "
                          f"t = {_fmt(actuators['max_cut_at_s'], 's')})")
     for plan in summary.get("transitions", []):
-        tracking = plan.get("max_tracking_error_m")
         lines.append(f"safe transition at {plan['at_s']:.2f} s: {plan['route']}, {plan['duration_s']:.1f} s, CAPT "
-                     f"precondition {'holds' if plan['capt_precondition'] else 'FAILS'}"
-                     + ("" if tracking is None else f"; worst tracking error {tracking:.3f} m (the proof assumes 0)"))
+                     f"precondition {'holds' if plan['capt_precondition'] else 'FAILS'}" + _tracking(plan))
     for fault in summary.get("faults", []):
         what = f"lost {fault['lost']}" if fault["lost"] else f"drone {fault['new_leader']} promoted to leader"
         lines.append(f"fault at {fault['at_s']:.2f} s: {what}; recovered after {_fmt(fault['recovery_s'], 's')}")
     return "\n".join(lines)
+
+
+def _tracking(plan: dict) -> str:
+    """How far the vehicles were from the plan's reference, and whether its proof covers that."""
+    tracking, spread = plan.get("max_tracking_error_m"), plan.get("max_tracking_spread_m")
+    if tracking is None:
+        return ""
+    text = f"; worst tracking error {tracking:.3f} m"
+    tolerated = plan.get("tolerated_spread_m")
+    if spread is None or tolerated is None:
+        return text + " (the proof assumes 0)"
+    covered = "within" if spread <= tolerated else "BEYOND"
+    return text + f", spread {spread:.3f} m, {covered} the {tolerated:.3f} m the proof tolerates"

@@ -14,12 +14,17 @@ fast and overshoots (it has no notion of braking distance).
 ``braking`` (the default) — a velocity command that can always be stopped in time:
 
     e = slot_now - p,   v_cmd = v_slot + ê · min(sqrt(2 η a_max |e|), k_p |e|)
-    a = a_slot + k_v (v_cmd - v), capped at a_max
+    a = a_slot + k_v (v_cmd - v), capped at a_max vertical part first:
+    a_z within ±a_max, then the horizontal part within sqrt(a_max² - a_z²)
 
 ``sqrt(2 η a_max |e|)`` is the speed from which the drone can still brake to rest at the slot
 with a fraction ``η`` of its acceleration limit, the linear part ``k_p |e|`` settles the last
 metres without chatter, and the slot's own velocity and acceleration (the leader's) are fed
-forward, so a follower at its slot needs no error to keep up.
+forward, so a follower at its slot needs no error to keep up. The cap keeps the vertical part
+first, as flight stacks do and as the thrust cone does: a follower that cannot keep up
+sideways (a leader braking harder than it can) still brakes its climb or descent, where a cap
+of the whole vector starved the vertical part and Experiment 2's followers dove 960 m below
+their lines.
 """
 
 from __future__ import annotations
@@ -30,7 +35,7 @@ import numpy as np
 
 from swarmshape.sim.dynamics import validate_state
 
-__all__ = ["VehicleParams", "BrakingGains", "paper_law", "braking_law", "cap_norm"]
+__all__ = ["VehicleParams", "BrakingGains", "paper_law", "braking_law", "cap_norm", "cap_vertical_first"]
 
 _EPSILON = 1e-9
 
@@ -61,6 +66,17 @@ def cap_norm(vectors: np.ndarray, limit: float) -> np.ndarray:
     norm = np.linalg.norm(vectors, axis=1, keepdims=True)
     scale = np.minimum(1.0, limit / np.maximum(norm, _EPSILON))
     return vectors * scale
+
+
+def cap_vertical_first(vectors: np.ndarray, limit: float) -> np.ndarray:
+    """Each row of ``vectors`` (N, 3) within norm ``limit``, its z part kept first: ``z`` clipped to
+    ``±limit``, then the horizontal part shortened (direction kept) to ``sqrt(limit² - z²)``."""
+    vertical = np.clip(vectors[:, 2:], -limit, limit)
+    horizontal = vectors[:, :2]
+    room = np.sqrt(np.maximum(limit * limit - vertical * vertical, 0.0))
+    size = np.linalg.norm(horizontal, axis=1, keepdims=True)
+    scale = np.minimum(1.0, room / np.maximum(size, _EPSILON))
+    return np.hstack([horizontal * scale, vertical])
 
 
 def paper_law(position, velocity, target, lookahead_s: float, params: VehicleParams, *,
@@ -102,4 +118,4 @@ def braking_law(position, velocity, slot_position, slot_velocity, slot_accelerat
                           gains.position_gain_per_s * distance)
     commanded_velocity = slot_velocity + approach * error / np.maximum(distance, _EPSILON)
     accel = slot_acceleration + gains.velocity_gain_per_s * (commanded_velocity - velocity)
-    return cap_norm(accel, params.max_accel_mps2)
+    return cap_vertical_first(accel, params.max_accel_mps2)

@@ -38,7 +38,7 @@ from swarmshape.sim.faults import LeaderLink, Wind
 from swarmshape.sim.matching_policy import MatchingPolicy
 from swarmshape.sim.recorder import choose_recorder
 from swarmshape.sim.results import SimResult, SimulationError
-from swarmshape.sim.setup import Setup, initial_state, plan_for
+from swarmshape.sim.setup import Setup, control_steps, initial_state, plan_for
 
 __all__ = ["SimResult", "SimulationError", "simulate", "plan_for"]
 
@@ -109,7 +109,7 @@ def _control_step(setup: Setup, run: _RunState, t: float):
     if s.assignment.transition == "safe" and targets.key != run.transition_key:
         run.transition_key = targets.key
         run.transition = stages.plan_transition(setup, t, sensed, targets)
-        run.transitions.append({**run.transition.report(), "max_tracking_error_m": 0.0})
+        run.transitions.append({**run.transition.report(), "max_tracking_error_m": 0.0, "max_tracking_spread_m": 0.0})
         run.matching.adopt(t, targets.key, sensed.followers, run.transition.slot_of)
         run.guarded = not run.transition.precondition_holds
     if run.transition is not None and run.transition.done(t):
@@ -117,7 +117,9 @@ def _control_step(setup: Setup, run: _RunState, t: float):
     if run.transition is not None:
         ref = stages.transition_reference(run.transition, t, sensed, targets)
         report = run.transitions[-1]  # how far the vehicles are from CAPT's reference (its proof assumes 0)
-        report["max_tracking_error_m"] = max(report["max_tracking_error_m"], stages.tracking_error(ref, sensed))
+        error, spread = stages.tracking_error(ref, sensed)
+        report["max_tracking_error_m"] = max(report["max_tracking_error_m"], error)
+        report["max_tracking_spread_m"] = max(report["max_tracking_spread_m"], spread)
     else:
         ahead = stages.lookahead_slots(targets, sensed, s.assignment.lookahead_s)
         matched = stages.matched_positions(sensed, s.assignment.lookahead_s, s.assignment.compare)
@@ -168,7 +170,7 @@ def simulate(scenario: Scenario, *, progress=None, recorder=None, record: str = 
     s = scenario
     dt = s.dt_s
     n_steps = int(round(s.duration_s / dt))
-    control_every = max(1, int(round(s.control_period_s / dt)))
+    control_every = control_steps(s)
     record_every = max(1, int(round(s.record_period_s / dt)))
     history = make_recorder(n_steps // record_every + 1, s.swarm.n_drones)
     path_length = np.zeros(s.swarm.n_drones)
@@ -191,7 +193,7 @@ def simulate(scenario: Scenario, *, progress=None, recorder=None, record: str = 
                     flown[0] = False  # the plan's leader flies its plan exactly
                 if run.quadrotors is None:  # a quadrotor's achieved acceleration comes from flying it
                     run.achieved = achieved_acceleration(run.accel, setup.cone, flown)
-                run.actuators.update(t, run.accel, run.achieved, run.yaw, run.fleet.alive, run.measured_rotors)
+                run.actuators.update(t, run.accel, run.achieved, run.yaw, flown, run.measured_rotors)  # vehicles only
             position, velocity, alive = run.state.position, run.state.velocity, run.fleet.alive
             run.monitor.update(t, position, velocity, run.achieved.accel, None if alive.all() else alive)
             if previous_position is not None:

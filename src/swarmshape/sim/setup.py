@@ -68,6 +68,11 @@ class Setup:
     events: tuple
     _formations: dict = field(default_factory=dict, repr=False)  # memo of (formation, n_slots)
 
+    @property
+    def control_period_s(self) -> float:
+        """s: the control period the loop runs, ``control_period_s`` rounded to a multiple of ``dt_s``."""
+        return control_steps(self.scenario) * self.scenario.dt_s
+
     @classmethod
     def from_scenario(cls, s: Scenario) -> "Setup":
         return cls(
@@ -101,6 +106,11 @@ class Setup:
 QUADROTOR_INNER_STEP_S = 0.004  # s: the quadrotor's default inner step at most (250 Hz)
 
 
+def control_steps(scenario: Scenario) -> int:
+    """Integration steps per control period: ``control_period_s / dt_s`` rounded, at least 1."""
+    return max(1, int(round(scenario.control_period_s / scenario.dt_s)))
+
+
 def quadrotor_inner_step(scenario: Scenario) -> float:
     """The quadrotor's inner step, s: ``dynamics.inner_step_s``, else the longest step of at most
     ``QUADROTOR_INNER_STEP_S`` that divides ``dt_s``."""
@@ -121,8 +131,7 @@ def quadrotor_for(scenario: Scenario) -> Quadrotor:
         min_rotor_speed_radps=math.sqrt(v.min_specific_thrust_mps2 * v.mass_kg / (4 * v.thrust_coefficient)),
         name=scenario.name)
     controller = GeometricController.for_vehicle(params, max_tilt_rad=math.radians(v.max_tilt_deg))
-    control_every = max(1, int(round(scenario.control_period_s / scenario.dt_s)))
-    return Quadrotor(params, controller, control_period_s=control_every * scenario.dt_s,
+    return Quadrotor(params, controller, control_period_s=control_steps(scenario) * scenario.dt_s,
                      inner_step_s=quadrotor_inner_step(scenario))
 
 

@@ -177,7 +177,8 @@ def plan_transition(setup: Setup, t: float, sensed: Sensed, targets: Targets):
     offsets = (sensed.measured - sensed.p_leader) @ targets.rotation
     room = s.vehicle.max_speed_mps - float(np.linalg.norm(sensed.v_leader))
     return plan_safe_transition(t, offsets, targets.formation.offsets, s.safety_distance_m,
-                                setup.vehicle.max_accel_mps2, room)  # what the laws may use: within the cone
+                                setup.vehicle.max_accel_mps2, room,  # what the laws may use: within the cone
+                                tracking_margin_m=s.assignment.tracking_margin_m)
 
 
 def lookahead_slots(targets: Targets, sensed: Sensed, lookahead_s: float) -> np.ndarray:
@@ -201,11 +202,16 @@ def matched_positions(sensed: Sensed, lookahead_s: float, compare: str) -> np.nd
     return sensed.measured + sensed.velocity * lookahead_s
 
 
-def tracking_error(ref: Reference, sensed: Sensed) -> float:
-    """The largest distance (m) of a follower from its reference position now (0 for none)."""
+def tracking_error(ref: Reference, sensed: Sensed) -> tuple[float, float]:
+    """How far the followers are from their reference positions now, m: the largest distance
+    ``max |e_i|`` and the spread ``max |e_i - ē|`` of the errors ``e_i = p_i - ref_i`` about their
+    mean (0, 0 for none)."""
     if sensed.followers.size == 0:
-        return 0.0
-    return float(np.sqrt(np.einsum("ij,ij->i", ref.goal - sensed.measured, ref.goal - sensed.measured).max()))
+        return 0.0, 0.0
+    error = sensed.measured - ref.goal
+    spread = error - error.mean(axis=0)
+    return (float(np.sqrt(np.einsum("ij,ij->i", error, error).max())),
+            float(np.sqrt(np.einsum("ij,ij->i", spread, spread).max())))
 
 
 def slot_reference(targets: Targets, sensed: Sensed, slot_of: np.ndarray, ahead: np.ndarray, lookahead_s: float,

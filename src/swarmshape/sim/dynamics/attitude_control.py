@@ -160,10 +160,13 @@ def _project_one(ax, ay, az, tan_tilt, min_force, max_force, gravity):
 
 @njit(inline="always", **KERNEL_OPTIONS)
 def _drag_estimate(rotation, vx, vy, vz, rotor_sum, pv):
-    """The controller's model of the aerodynamic force per unit mass, world frame, m/s².
+    """The controller's model of the aerodynamic force per unit mass, world frame, m/s², and the
+    body-z airspeed ``v_b,z`` (m/s) for the mixer.
 
-    Rotor drag ``-Σω diag(k_d, k_d, k_z) v_b``, translational lift ``4 k_h |v_b,xy|²`` along body z
-    and body drag, at the hub-independent body airspeed ``v_b = Rᵀ v`` (still air).
+    Rotor drag ``-Σω k_d v_b,xy`` in the rotor plane, translational lift ``4 k_h |v_b,xy|²`` along
+    body z and body drag, at the hub-independent body airspeed ``v_b = Rᵀ v`` (still air). The
+    rotors' induced inflow ``-k_z ω v_b,z`` is left to the mixer, which inverts each rotor's thrust
+    with it (:func:`mix_one`).
     """
     r00, r01, r02, r10, r11, r12, r20, r21, r22 = rotation
     bx = r00 * vx + r10 * vy + r20 * vz
@@ -172,11 +175,10 @@ def _drag_estimate(rotation, vx, vy, vz, rotor_sum, pv):
     speed = _sqrt(bx * bx + by * by + bz * bz)
     fx = -rotor_sum * pv[P_ROTOR_DRAG] * bx - speed * pv[P_BODY_DRAG] * bx
     fy = -rotor_sum * pv[P_ROTOR_DRAG] * by - speed * pv[P_BODY_DRAG + 1] * by
-    fz = (-rotor_sum * pv[P_INDUCED_INFLOW] * bz - speed * pv[P_BODY_DRAG + 2] * bz
-          + 4.0 * pv[P_TRANSLATIONAL_LIFT] * (bx * bx + by * by))
+    fz = -speed * pv[P_BODY_DRAG + 2] * bz + 4.0 * pv[P_TRANSLATIONAL_LIFT] * (bx * bx + by * by)
     inverse_mass = 1.0 / pv[P_MASS]
     return ((r00 * fx + r01 * fy + r02 * fz) * inverse_mass, (r10 * fx + r11 * fy + r12 * fz) * inverse_mass,
-            (r20 * fx + r21 * fy + r22 * fz) * inverse_mass)
+            (r20 * fx + r21 * fy + r22 * fz) * inverse_mass, bz)
 
 
 @njit(inline="always", **KERNEL_OPTIONS)
@@ -200,10 +202,11 @@ def _desired_frame(fx, fy, fz, cos_yaw, sin_yaw, r02, r12, r22):
 
 @njit(inline="always", **KERNEL_OPTIONS)
 def control_one(ax, ay, az, cos_yaw, sin_yaw, qx, qy, qz, qw, wx, wy, wz, vx, vy, vz, rotor_sum, pv, gv):
-    """One drone: collective thrust (N), body torques (N m) and the cone-cut flag."""
+    """One drone: collective thrust (N), body torques (N m), the cone-cut flag and the body-z
+    airspeed (m/s) the mixer inverts the rotors' inflow with (0 without drag compensation)."""
     rotation = rotation_from_quaternion(qx, qy, qz, qw)
     r00, r01, r02, r10, r11, r12, r20, r21, r22 = rotation
-    dx, dy, dz = _drag_estimate(rotation, vx, vy, vz, rotor_sum, pv)
+    dx, dy, dz, airspeed_z = _drag_estimate(rotation, vx, vy, vz, rotor_sum, pv)
     compensate = gv[G_COMPENSATE]
     ax, ay, az = ax - compensate * dx, ay - compensate * dy, az - compensate * dz
     gravity = pv[P_GRAVITY]
@@ -231,7 +234,7 @@ def control_one(ax, ay, az, cos_yaw, sin_yaw, qx, qy, qz, qw, wx, wy, wz, vx, vy
     mx = pv[j] * alpha_x + pv[j + 1] * alpha_y + pv[j + 2] * alpha_z + (wy * hz - wz * hy)
     my = pv[j + 3] * alpha_x + pv[j + 4] * alpha_y + pv[j + 5] * alpha_z + (wz * hx - wx * hz)
     mz = pv[j + 6] * alpha_x + pv[j + 7] * alpha_y + pv[j + 8] * alpha_z + (wx * hy - wy * hx)
-    return thrust, mx, my, mz, cut
+    return thrust, mx, my, mz, cut, compensate * airspeed_z
 
 
 @njit(inline="always", **KERNEL_OPTIONS)
@@ -243,17 +246,28 @@ def _yaw_room(base, yaw_part, low, high):
 
 
 @njit(inline="always", **KERNEL_OPTIONS)
-def mix_one(thrust, mx, my, mz, pv):
+def mix_one(thrust, mx, my, mz, airspeed_z, pv):
     """One drone's rotor-speed commands (rad/s) for a thrust (N) and torques (N m), and a saturation flag.
 
     Priority: collective thrust and roll/pitch torque first, yaw torque reduced first. Roll/pitch
     keep their full value when the collective can be shifted to make room for them (the thrust
     moves as little as needed); beyond the rotors' whole range roll/pitch are scaled down. Then the
-    largest share of yaw that fits is added. Rotor thrusts end within ``[k_f ω_min², k_f ω_max²]``.
+    largest share of yaw that fits is added.
+
+    A rotor in an axial airflow ``airspeed_z`` (m/s, body z, positive when the air comes from
+    above) gives ``T(ω) = k_f ω² - k_z ω u_z`` (its induced inflow); each rotor thrust is inverted
+    on the rising branch, ``ω = (k_z u_z + sqrt((k_z u_z)² + 4 k_f T)) / (2 k_f)``, and lies within
+    ``[T(max(ω_min, ω*)), T(ω_max)]``, ``ω* = k_z u_z / (2 k_f)`` the speed of least thrust. Below
+    ``ω*`` more speed gives *less* thrust: a mixer that ignores the inflow reverses roll and pitch
+    there (from ~65 m/s of axial airspeed with the default rotor drag) and the vehicle tumbles.
+    With ``airspeed_z = 0`` this is ``ω = sqrt(T / k_f)`` within ``[k_f ω_min², k_f ω_max²]``.
     Written without branches (selects only) so that LLVM vectorises it over drones.
     """
     kf, slowest, fastest = pv[P_THRUST_COEFFICIENT], pv[P_MIN_ROTOR_SPEED], pv[P_MAX_ROTOR_SPEED]
-    low, high = kf * slowest * slowest, kf * fastest * fastest
+    inflow = pv[P_INDUCED_INFLOW] * airspeed_z  # N per rad/s
+    least = min(max(slowest, 0.5 * inflow / kf), fastest)
+    low = kf * least * least - inflow * least
+    high = max(kf * fastest * fastest - inflow * fastest, low)
     a = P_ALLOCATION_INVERSE
     base = min(max(0.25 * thrust, low), high)
     p1 = pv[a + 1] * mx + pv[a + 2] * my
@@ -274,7 +288,14 @@ def mix_one(thrust, mx, my, mz, pv):
     f2 = min(max(f2 + share * y2, low), high)
     f3 = min(max(f3 + share * y3, low), high)
     f4 = min(max(f4 + share * y4, low), high)
-    return _sqrt(f1 / kf), _sqrt(f2 / kf), _sqrt(f3 / kf), _sqrt(f4 / kf), saturated
+    return (_rotor_speed(f1, kf, inflow, least), _rotor_speed(f2, kf, inflow, least),
+            _rotor_speed(f3, kf, inflow, least), _rotor_speed(f4, kf, inflow, least), saturated)
+
+
+@njit(inline="always", **KERNEL_OPTIONS)
+def _rotor_speed(thrust, kf, inflow, least):
+    """rad/s on the rising branch of ``k_f ω² - inflow·ω = thrust``, at least ``least``."""
+    return max((inflow + _sqrt(max(inflow * inflow + 4.0 * kf * thrust, 0.0))) / (2.0 * kf), least)
 
 
 # --- swarm kernels ---------------------------------------------------------------------------
@@ -286,20 +307,21 @@ def _project_kernel(accel, tan_tilt, min_force, max_force, gravity, out, cut):
 
 
 @njit(**KERNEL_OPTIONS)
-def _control_kernel(accel, yaw, quaternion, body_rates, velocity, rotor_speeds, pv, gv, thrust, torque, cut):
+def _control_kernel(accel, yaw, quaternion, body_rates, velocity, rotor_speeds, pv, gv, thrust, torque, cut,
+                    airspeed_z):
     for i in range(accel.shape[0]):
         rotor_sum = rotor_speeds[i, 0] + rotor_speeds[i, 1] + rotor_speeds[i, 2] + rotor_speeds[i, 3]
-        thrust[i], torque[i, 0], torque[i, 1], torque[i, 2], cut[i] = control_one(
+        thrust[i], torque[i, 0], torque[i, 1], torque[i, 2], cut[i], airspeed_z[i] = control_one(
             accel[i, 0], accel[i, 1], accel[i, 2], math.cos(yaw[i]), math.sin(yaw[i]), quaternion[i, 0],
             quaternion[i, 1], quaternion[i, 2], quaternion[i, 3], body_rates[i, 0], body_rates[i, 1], body_rates[i, 2],
             velocity[i, 0], velocity[i, 1], velocity[i, 2], rotor_sum, pv, gv)
 
 
 @njit(**KERNEL_OPTIONS)
-def _mix_kernel(thrust, torque, pv, command, saturated):
+def _mix_kernel(thrust, torque, airspeed_z, pv, command, saturated):
     for i in range(thrust.shape[0]):
         command[i, 0], command[i, 1], command[i, 2], command[i, 3], saturated[i] = mix_one(
-            thrust[i], torque[i, 0], torque[i, 1], torque[i, 2], pv)
+            thrust[i], torque[i, 0], torque[i, 1], torque[i, 2], airspeed_z[i], pv)
 
 
 @njit(**KERNEL_OPTIONS)
@@ -368,20 +390,23 @@ def attitude_control(accel, yaw, quaternion, body_rates, params: RigidQuadrotorP
     yaw = np.ascontiguousarray(np.broadcast_to(np.asarray(yaw, dtype=np.float64), (n,)))
     thrust, torque, cut = np.empty(n), np.empty((n, 3)), np.empty(n, dtype=np.bool_)
     _control_kernel(accel, yaw, quaternion, body_rates, velocity, rotor_speeds, params.packed(),
-                    controller.packed(params), thrust, torque, cut)
+                    controller.packed(params), thrust, torque, cut, np.empty(n))
     return thrust, torque, cut
 
 
-def mix(thrust, torque, params: RigidQuadrotorParams):
+def mix(thrust, torque, params: RigidQuadrotorParams, airspeed_z=None):
     """Rotor-speed commands (N, 4), rad/s, within the rotor limits, and a (N,) saturation flag.
 
-    ``thrust`` (N,) collective thrust, N; ``torque`` (N, 3) body torques, N m. Thrust and
-    roll/pitch come first, yaw is reduced first (see :func:`mix_one`).
+    ``thrust`` (N,) collective thrust, N; ``torque`` (N, 3) body torques, N m; ``airspeed_z``
+    (N,) m/s, the body-z airspeed whose induced inflow each rotor's thrust is inverted with (0
+    when omitted). Thrust and roll/pitch come first, yaw is reduced first (see :func:`mix_one`).
     """
     thrust = np.ascontiguousarray(thrust, dtype=np.float64).reshape(-1)
     torque = _vectors("torque", torque, thrust.shape[0])
+    airspeed_z = np.zeros(thrust.shape[0]) if airspeed_z is None else np.ascontiguousarray(
+        np.broadcast_to(np.asarray(airspeed_z, dtype=np.float64), thrust.shape))
     command, saturated = np.empty((thrust.shape[0], 4)), np.empty(thrust.shape[0], dtype=np.bool_)
-    _mix_kernel(thrust, torque, params.packed(), command, saturated)
+    _mix_kernel(thrust, torque, airspeed_z, params.packed(), command, saturated)
     return command, saturated
 
 

@@ -142,13 +142,13 @@ def _rk4_lanes(work, rotors, command, wind, pv, h, decay_half, decay_full):
 def _control_lanes(state, rotors, command_in, out, pv, gv):
     """Controller and mixer for every lane: rotor commands in ``out`` rows 0-3, flags ORed into 4-5."""
     for i in range(LANES):
-        collective, mx, my, mz, cut = control_one(
+        collective, mx, my, mz, cut, airspeed_z = control_one(
             command_in[i], command_in[LANES + i], command_in[2 * LANES + i], command_in[3 * LANES + i],
             command_in[4 * LANES + i], state[_Q + i], state[_Q + LANES + i], state[_Q + 2 * LANES + i],
             state[_Q + 3 * LANES + i], state[_W + i], state[_W + LANES + i], state[_W + 2 * LANES + i],
             state[_V + i], state[_V + LANES + i], state[_V + 2 * LANES + i],
             rotors[i] + rotors[LANES + i] + rotors[2 * LANES + i] + rotors[3 * LANES + i], pv, gv)
-        c1, c2, c3, c4, saturated = mix_one(collective, mx, my, mz, pv)
+        c1, c2, c3, c4, saturated = mix_one(collective, mx, my, mz, airspeed_z, pv)
         out[i], out[LANES + i], out[2 * LANES + i], out[3 * LANES + i] = c1, c2, c3, c4
         out[4 * LANES + i] = max(out[4 * LANES + i], 1.0 if cut else 0.0)
         out[5 * LANES + i] = max(out[5 * LANES + i], 1.0 if saturated else 0.0)
