@@ -6,7 +6,8 @@ Models: ``paper`` — the paper's point mass, any acceleration up to a_max in an
 (``dynamics.thrust_cone = false``); ``cone`` — the point mass flying only what its thrust cone
 allows (the default); ``quadrotor`` — the rigid-body quadrotor (``dynamics.model = "quadrotor"``)
 without rotor drag; ``quadrotor+drag`` — with the default rotor drag (0.3 /s at hover), which at
-the experiments' 200 m/s is a 60 m/s² brake no 45° cone can hold against. For each: follower 1's per-axis convergence (the paper's
+the experiments' 200 m/s is a 60 m/s² brake no 45° cone can hold against (the followers top out
+near 63 m/s and fall behind). For each: follower 1's per-axis convergence (the paper's
 Figure 5: 7, 3, 2 s in Experiment 1), the assembly time of the last phase (every follower within
 tolerance for good), the closest approach, the largest tilt, the share of drone-steps whose
 command was cut, and the wall time. One process, same seeds.

@@ -102,12 +102,12 @@ def test_drone_loss_scenario_loses_and_recovers():
 
 
 def test_leader_failover_scenario_promotes_and_recovers():
-    scenario = load_scenario(ROOT / "scenarios" / "exp4-leader-failover.toml", ["duration_s=40.0"])
+    scenario = load_scenario(ROOT / "scenarios" / "exp4-leader-failover.toml", ["duration_s=35.0"])
     result = simulate(scenario)
     faults = result.summary()["faults"]
     assert faults[0]["leader_lost"] and faults[0]["at_s"] == pytest.approx(25.0)
     assert faults[1]["new_leader"] >= 1 and faults[1]["at_s"] == pytest.approx(25.5)
-    assert faults[0]["recovery_s"] is not None and 0.5 <= faults[0]["recovery_s"] < 15.0  # 10.6 s measured
+    assert faults[0]["recovery_s"] is not None and 0.5 <= faults[0]["recovery_s"] < 10.0
     assert (result.leader_id[result.time > 25.6] == faults[1]["new_leader"]).all()
     assert not result.alive[-1, 0]
 

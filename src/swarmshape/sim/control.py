@@ -14,17 +14,18 @@ fast and overshoots (it has no notion of braking distance).
 ``braking`` (the default) — a velocity command that can always be stopped in time:
 
     e = slot_now - p,   v_cmd = v_slot + ê · min(sqrt(2 η a_max |e|), k_p |e|)
-    a = a_slot + k_v (v_cmd - v), capped at a_max vertical part first:
-    a_z within ±a_max, then the horizontal part within sqrt(a_max² - a_z²)
+    a = a_slot + k_v (v_cmd - v), capped at a_max: for a multirotor (within its thrust cone)
+    vertical part first, a_z within ±a_max, then the horizontal part within sqrt(a_max² - a_z²);
+    for the paper's vehicle (no cone: any direction alike) the whole vector, direction kept
 
 ``sqrt(2 η a_max |e|)`` is the speed from which the drone can still brake to rest at the slot
 with a fraction ``η`` of its acceleration limit, the linear part ``k_p |e|`` settles the last
 metres without chatter, and the slot's own velocity and acceleration (the leader's) are fed
-forward, so a follower at its slot needs no error to keep up. The cap keeps the vertical part
-first, as flight stacks do and as the thrust cone does: a follower that cannot keep up
-sideways (a leader braking harder than it can) still brakes its climb or descent, where a cap
-of the whole vector starved the vertical part and Experiment 2's followers dove 960 m below
-their lines.
+forward, so a follower at its slot needs no error to keep up. A multirotor's cap keeps the
+vertical part first, as flight stacks do and as its thrust cone does: a follower that cannot
+keep up sideways (a leader braking harder than it can) still brakes its climb or descent, where
+a cap of the whole vector starved the vertical part and Experiment 2's followers dove 960 m
+below their lines.
 """
 
 from __future__ import annotations
@@ -101,7 +102,8 @@ def paper_law(position, velocity, target, lookahead_s: float, params: VehiclePar
 
 
 def braking_law(position, velocity, slot_position, slot_velocity, slot_acceleration,
-                params: VehicleParams, gains: BrakingGains = BrakingGains(), *, check: bool = True) -> np.ndarray:
+                params: VehicleParams, gains: BrakingGains = BrakingGains(), *, vertical_first: bool = True,
+                check: bool = True) -> np.ndarray:
     """Acceleration (N, 3), m/s^2, world frame, that brakes in time and feeds the slot's motion forward.
 
     Parameters
@@ -109,6 +111,8 @@ def braking_law(position, velocity, slot_position, slot_velocity, slot_accelerat
     position, velocity : (N, 3) — m, m/s, world frame
     slot_position : (N, 3) — m, each follower's slot *now* (not projected)
     slot_velocity, slot_acceleration : (3,) or (N, 3) — m/s, m/s^2, the slots' motion (the leader's)
+    vertical_first : bool — cap a multirotor's way, z first (:func:`cap_vertical_first`); False: the
+        whole vector, direction kept (:func:`cap_norm`), for a vehicle without a thrust cone
     """
     if check:
         validate_state(position, velocity)
@@ -118,4 +122,4 @@ def braking_law(position, velocity, slot_position, slot_velocity, slot_accelerat
                           gains.position_gain_per_s * distance)
     commanded_velocity = slot_velocity + approach * error / np.maximum(distance, _EPSILON)
     accel = slot_acceleration + gains.velocity_gain_per_s * (commanded_velocity - velocity)
-    return cap_vertical_first(accel, params.max_accel_mps2)
+    return (cap_vertical_first if vertical_first else cap_norm)(accel, params.max_accel_mps2)

@@ -236,17 +236,18 @@ def control_law(setup: Setup, t: float, fleet: Fleet, sensed: Sensed, ref: Refer
     reference (the paper's law only between transitions), a promoted leader on the plan."""
     accel = np.zeros((fleet.alive.size, 3))
     followers = sensed.followers
+    multirotor = setup.cone is not None or setup.quadrotor is not None  # caps its command vertical part first
     if ref.paper_goal is not None:
         accel[followers] = paper_law(sensed.measured, sensed.velocity, ref.paper_goal,
                                      setup.scenario.assignment.lookahead_s, setup.vehicle, check=False)
     else:
         accel[followers] = braking_law(sensed.measured, sensed.velocity, ref.goal, ref.goal_velocity, ref.goal_accel,
-                                       setup.vehicle, setup.gains, check=False)
+                                       setup.vehicle, setup.gains, vertical_first=multirotor, check=False)
     if fleet.leader >= 0 and not fleet.leader_kinematic:  # a promoted leader flies the plan
         plan = setup.plan.state(t)
         i = [fleet.leader]
         accel[i] = braking_law(position[i], velocity[i], plan[0][None], plan[1], plan[2], setup.vehicle, setup.gains,
-                               check=False)
+                               vertical_first=multirotor, check=False)
     return accel
 
 
