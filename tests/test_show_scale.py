@@ -1,16 +1,21 @@
-"""Show scale, parts 2-3: continuous separation, streamed recordings, the show scenario scaled down."""
+"""Show scale, parts 2-3: continuous separation, streamed recordings, the show scenario scaled down, and
+the show transition's sparse assignment (its coarse start) against scipy's exact one."""
 
 import json
 import math
+from unittest import mock
 
 import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from scipy.optimize import linear_sum_assignment as scipy_lsa
 from scipy.spatial import cKDTree
 
+from swarmshape.assignment import assign, cost_matrix, verify, verify_points
+from swarmshape.assignment.sparse.coarse import MULTISCALE_MIN
 from swarmshape.cli import main
-from swarmshape.model.formations import torus_formation
+from swarmshape.model.formations import sphere_formation, torus_formation
 from swarmshape.sim.recorder import StreamRecorder, open_recording
 from swarmshape.safety.monitor import SafetyLimits, SafetyMonitor
 from swarmshape.model import ScenarioError, resolve_scenario, scenario_from_dict
@@ -57,16 +62,21 @@ def test_continuous_check_agrees_with_fine_sampling_on_a_random_swarm(n, monkeyp
     accel = rng.normal(0, 2, (n, 3))
     coarse, fine = SafetyMonitor(n, SafetyLimits(1.0)), SafetyMonitor(n, SafetyLimits(1.0))
     steps, dt = 4, 0.25
-    for k in range(steps + 1):
-        tau = k * dt
-        coarse.update(tau, position + velocity * tau + 0.5 * accel * tau ** 2, velocity + accel * tau, accel)
+    for monitor, substeps in ((coarse, 1), (fine, 8)):  # the same quadratic paths, sampled 8x as often
+        for k in range(steps * substeps + 1):
+            tau = k * dt / substeps
+            monitor.update(tau, position + velocity * tau + 0.5 * accel * tau ** 2, velocity + accel * tau, accel)
     best = math.inf
     for tau in np.linspace(0, steps * dt, 2001):
         p = position + velocity * tau + 0.5 * accel * tau ** 2
         best = min(best, float(cKDTree(p).query(p, k=2)[0][:, 1].min()))
-    report = coarse.report()
+    report, finer = coarse.report(), fine.report()
     assert report["min_separation_m"] <= best + 1e-9
     assert report["min_separation_m"] >= best - 0.01  # sampling at 0.5 ms finds it within 1 cm
+    # continuous means exact between samples: a check of the samples alone would report a larger minimum at 4 than at 32
+    assert report["min_separation_m"] == pytest.approx(finer["min_separation_m"], rel=1e-9)
+    assert report["min_separation_at_s"] == pytest.approx(finer["min_separation_at_s"], abs=1e-9)
+    assert report["close_pairs"] == finer["close_pairs"]
 
 
 def test_stream_recording_matches_memory_and_keeps_units(tmp_path):
@@ -120,6 +130,47 @@ def test_torus_slots_lie_on_the_surface_evenly_spaced():
     assert gaps.min() >= 0.85 * np.median(gaps)  # near-uniform: no clumps
     with pytest.raises(ValueError, match="tube_radius_m"):
         torus_formation(10, radius_m=5.0, tube_radius_m=5.0)
+
+
+SHOW_COARSE_DRONES = MULTISCALE_MIN + 100  # the sparse solvers start from a coarse solve from MULTISCALE_MIN on
+LOST = 50
+
+
+def _show_transition(kind):
+    """show16k's sphere -> torus transition at ``SHOW_COARSE_DRONES`` drones (scaled radii):
+    ``lost``: 50 drones missing (empty slots), ``spares``: 50 slots fewer (spare drones)."""
+    n = SHOW_COARSE_DRONES
+    sphere = sphere_formation(n, radius_m=50.0).offsets
+    torus = torus_formation(n, radius_m=45.0, tube_radius_m=18.0).offsets
+    keep = np.sort(np.random.default_rng(18).permutation(n)[: n - LOST])
+    return {"square": (sphere, torus), "lost": (sphere[keep], torus), "spares": (sphere, torus[keep])}[kind]
+
+
+@pytest.mark.parametrize("kind, objective", [("square", "sum_squared"), ("lost", "sum"), ("spares", "sum_squared"),
+                                             ("square", "bottleneck")])
+def test_the_coarse_start_is_exact_against_scipy_on_the_show_transition(kind, objective):
+    """The sparse path from MULTISCALE_MIN drones starts from a coarse solve; its result must have
+    scipy's optimal total on the dense matrix (for bottleneck: scipy's least total among the
+    matchings within our bottleneck, which the dense certificate proves least)."""
+    import swarmshape.assignment.sparse.rectangular as rectangular
+    import swarmshape.assignment.sparse.scale as scale
+
+    positions, slots = _show_transition(kind)
+    with mock.patch.object(scale, "coarse_start", wraps=scale.coarse_start) as square_start, \
+            mock.patch.object(rectangular, "coarse_start", wraps=rectangular.coarse_start) as rectangular_start:
+        result = assign(positions, slots, objective=objective)
+    assert result.method == "sparse" and square_start.call_count + rectangular_start.call_count >= 1
+    cost = cost_matrix(positions, slots, objective)
+    assert verify_points(positions, slots, result) and verify(cost, result)
+    if objective == "bottleneck":  # scipy's least total within the bottleneck is the tie-break's
+        cost = np.where(cost <= result.cost * (1 + 1e-9), cost, np.inf)
+    rows, cols = scipy_lsa(cost)
+    exact = float(cost[rows, cols].sum())
+    ours = result.total_distance_m if objective == "bottleneck" else result.cost
+    assert ours == pytest.approx(exact, rel=1e-12)
+    assigned = np.nonzero(result.slot_of >= 0)[0]
+    assert assigned.size == min(positions.shape[0], slots.shape[0]) == rows.size
+    assert np.unique(result.slot_of[assigned]).size == assigned.size
 
 
 def test_hovering_leader_is_allowed_and_a_moving_one_needs_a_distinct_target():

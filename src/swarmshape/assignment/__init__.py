@@ -22,18 +22,22 @@ cost_matrix
     The cost matrix an objective minimises.
 validate_points
     A finite ``(K, 3)`` float64 array from any array_like, or a one-line ``ValueError``.
+SolverLimitError
+    What an iterative solver stage raises past its bound (a ``RuntimeError``, never a result).
 """
 
 from swarmshape.assignment.api import SPARSE_MIN_DRONES, Assignment, assign, validate_points
 from swarmshape.assignment.certify import verify, verify_points
 from swarmshape.assignment.costs import PAPER_EPSILON_M, Objective, Transform, cost_matrix
 from swarmshape.assignment.dense import linear_sum_assignment
+from swarmshape.assignment.limits import SolverLimitError
 
 __all__ = [
     "Assignment",
     "Objective",
     "PAPER_EPSILON_M",
     "SPARSE_MIN_DRONES",
+    "SolverLimitError",
     "Transform",
     "assign",
     "cost_matrix",

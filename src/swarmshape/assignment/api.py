@@ -45,6 +45,8 @@ class Assignment:
     n_reaugmented : int
         Rows the solver had to augment: all of them for a cold solve, only the pairs that stopped
         being tight for a warm start.
+    n_slots : int
+        The problem's number of slots ``M``, empty ones included (also when the duals are ``None``).
     method : str
         ``"dense"`` (the N×M matrix) or ``"sparse"`` (candidate graph + all-pairs certificate).
     """
@@ -58,6 +60,7 @@ class Assignment:
     total_distance_m: float
     max_distance_m: float
     n_reaugmented: int
+    n_slots: int
     #: Slot labels of the matrix the solver actually saw (see :func:`.costs.centred_terms`), for warm starts.
     solver_slot_duals: np.ndarray | None = field(default=None, repr=False)
     method: str = "dense"
@@ -66,13 +69,10 @@ class Assignment:
     def n_drones(self) -> int:
         return int(self.slot_of.size)
 
-    @property
-    def n_slots(self) -> int:
-        return int(self.slot_duals.size) if self.slot_duals is not None else int(self.slot_of.max() + 1)
-
-    def drone_of_slot(self, n_slots: int) -> np.ndarray:
-        """(n_slots,) int64 ndarray: the drone in each slot, ``-1`` for an empty slot."""
-        drone = np.full(n_slots, -1, dtype=np.int64)
+    def drone_of_slot(self, n_slots: int | None = None) -> np.ndarray:
+        """(n_slots,) int64 ndarray: the drone in each slot, ``-1`` for an empty slot (default: all
+        ``self.n_slots`` slots)."""
+        drone = np.full(self.n_slots if n_slots is None else n_slots, -1, dtype=np.int64)
         assigned = self.slot_of >= 0
         drone[self.slot_of[assigned]] = np.nonzero(assigned)[0]
         return drone
@@ -301,7 +301,7 @@ def _oriented_result(positions, slots, objective, transposed, col_of_row, row_du
     cost = {Objective.SUM: moved.sum(), Objective.SUM_SQUARED: np.dot(moved, moved)}.get(objective, moved.max())
     return Assignment(slot_of=slot_of, cost=float(cost), objective=objective, transform=Transform.EXACT,
                       drone_duals=drone_duals, slot_duals=slot_duals, total_distance_m=float(moved.sum()),
-                      max_distance_m=float(moved.max()), n_reaugmented=augmented,
+                      max_distance_m=float(moved.max()), n_reaugmented=augmented, n_slots=int(slots.shape[0]),
                       solver_slot_duals=slot_duals if solver_slot_duals is None else solver_slot_duals,
                       method="sparse")
 
@@ -344,5 +344,5 @@ def _result(slot_of, base, distances, objective, transform, drone_duals, slot_du
         slot_of=slot_of.astype(np.int64), cost=cost, objective=objective, transform=transform,
         drone_duals=drone_duals, slot_duals=slot_duals,
         total_distance_m=float(moved.sum()), max_distance_m=float(moved.max()) if moved.size else 0.0,
-        n_reaugmented=int(n_reaugmented), solver_slot_duals=solver_slot_duals,
+        n_reaugmented=int(n_reaugmented), n_slots=int(base.shape[1]), solver_slot_duals=solver_slot_duals,
     )

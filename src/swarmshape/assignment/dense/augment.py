@@ -11,6 +11,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from swarmshape.assignment.limits import SolverLimitError
+
 __all__ = ["augment_path", "reduction_step"]
 
 
@@ -25,7 +27,12 @@ def augment_path(free_column, start_row, parent, col_of_row, row_of_col, parent_
     """
     record_cost = matched_cost.size > 0
     j = free_column
+    steps = 0
     while True:
+        steps += 1
+        if steps > parent.size:  # a path visits each column once
+            raise SolverLimitError("Kuhn-Munkres augmentation: the path back to its start row is longer "
+                                   "than the columns (a cycle in parent)")
         i = parent[j]
         row_of_col[j] = i
         previous = col_of_row[i]

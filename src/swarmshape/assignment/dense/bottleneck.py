@@ -14,6 +14,7 @@ import numpy as np
 from numba import njit
 
 from swarmshape.assignment.dense.km import InfeasibleError
+from swarmshape.assignment.limits import SolverLimitError
 
 __all__ = ["bottleneck_threshold", "has_matching_below", "hopcroft_karp"]
 
@@ -37,7 +38,8 @@ def hopcroft_karp(rows, columns, allowed, limit2, strict, col_of_row, row_of_col
     The edges are ``allowed`` (n, m) when it has rows, else implicit: the pairs of ``rows`` (n, 3)
     and ``columns`` (m, 3) points whose squared distance is ``< limit2`` (``<=`` unless
     ``strict``), never stored — each visited row scans the columns (O(N·M) per phase, O(N + M)
-    memory). Free rows first take a free column greedily, then Hopcroft–Karp phases run.
+    memory). Free rows first take a free column greedily, then Hopcroft–Karp phases run: at most
+    ``n`` (each augments at least once), past which it raises ``SolverLimitError``.
     """
     n = allowed.shape[0] if allowed.shape[0] > 0 else rows.shape[0]
     m = allowed.shape[1] if allowed.shape[0] > 0 else columns.shape[0]
@@ -49,6 +51,7 @@ def hopcroft_karp(rows, columns, allowed, limit2, strict, col_of_row, row_of_col
     stack = np.empty(n + 1, dtype=np.int64)
     via = np.empty(n + 1, dtype=np.int64)
     free = 0
+    phases = 0
     for i in range(n):  # greedy start
         if col_of_row[i] >= 0:
             continue
@@ -60,6 +63,9 @@ def hopcroft_karp(rows, columns, allowed, limit2, strict, col_of_row, row_of_col
                 free -= 1
                 break
     while free > 0:
+        phases += 1
+        if phases > n:  # each phase augments at least once, so there are at most n
+            raise SolverLimitError("Hopcroft-Karp: more phases than rows (each phase must augment)")
         head = 0
         tail = 0
         for i in range(n):

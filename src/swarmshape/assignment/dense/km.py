@@ -59,6 +59,7 @@ import numpy as np
 from numba import njit
 
 from swarmshape.assignment.dense.augment import augment_path, reduction_step
+from swarmshape.assignment.limits import SolverLimitError
 
 __all__ = ["solve_cold", "solve_warm", "InfeasibleError"]
 
@@ -179,7 +180,10 @@ def _shortest_augmenting_path(cost, v, col_of_row, row_of_col, start_row, slack,
             return False  # every remaining slack is +inf: no finite augmenting path
         if row_of_col[j_min] < 0:
             break  # reached a free column: augment
-        # Column j_min joins the tree at distance delta; scan its matched row.
+        # Column j_min joins the tree at distance delta; scan its matched row. A tree column never
+        # joins again (its slack is +inf), so the tree holds at most m - 1 matched columns.
+        if n_tree >= m:
+            raise SolverLimitError("dense Kuhn-Munkres: the shortest-path tree outgrew the columns")
         dist[j_min] = delta
         tree[n_tree] = j_min
         n_tree += 1

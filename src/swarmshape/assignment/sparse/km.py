@@ -54,7 +54,8 @@ def _push(heap_key, heap_item, size, key, item):
 
 @njit(cache=True, inline="always")
 def _pop(heap_key, heap_item, size):
-    """Remove the root; returns the new size (the root was read by the caller)."""
+    """Remove the root; returns the new size (the root was read by the caller). The sift-down
+    descends a level per pass, so it ends within ``log2(size)`` passes."""
     size -= 1
     key = heap_key[size]
     item = heap_item[size]

@@ -33,6 +33,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from swarmshape.assignment.costs import Objective, centred_terms
+from swarmshape.assignment.limits import SolverLimitError, stage_limit_message
 from swarmshape.assignment.sparse.candidates import (join_pairs, knn_pairs, neighbour_partner_pairs, normalised,
                                                      rank_pairs, restrict, seed_pairs, unique_sorted)
 from swarmshape.assignment.sparse.coarse import MULTISCALE_MIN, coarse_start
@@ -40,14 +41,16 @@ from swarmshape.assignment.sparse.keeping import held_nearest
 from swarmshape.assignment.sparse.km import sparse_solve
 from swarmshape.assignment.sparse.violations import VIOLATORS_PER_ROW, LiftedQueries, distance_violators, lifted_best
 
-__all__ = ["solve_geometric", "grow_and_certify", "row_violators", "CANDIDATES_PER_POINT", "MAX_ROUNDS",
+__all__ = ["solve_geometric", "grow_and_certify", "round_bound", "row_violators", "CANDIDATES_PER_POINT", "MAX_ROUNDS",
            "NEAREST_HELD_SHARE", "WARM_SQUARED_CANDIDATES"]
 
 CANDIDATES_PER_POINT = 8
 WARM_CANDIDATES = 4
 NEAREST_HELD_SHARE = 0.95  # restart from -|s|² labels when this share of drones holds its nearest slot
 WARM_SQUARED_CANDIDATES = 3  # measured at 16,000 drones: 2 needs a second round, 4 costs more query
-MAX_ROUNDS = 200  # pairs only ever join the graph, so the loop ends; this only bounds a pathological case
+#: Pairs only ever join the graph, so the loop ends; past this many rounds beyond the ``2·log2(size)``
+#: it takes the per-row additions to double up to every column, it raises SolverLimitError
+MAX_ROUNDS = 200
 NEIGHBOUR_PARTNERS = 8
 
 
@@ -81,14 +84,16 @@ def grow_and_certify(size, pairs, state, edge_costs, violators, limit=None, seed
     if seed is not None:
         pairs = seed_pairs(pairs, seed, size)
     stats = {"rounds": 0, "edges": 0, "augmented": 0, "added": 0}
-    for round_index in range(MAX_ROUNDS):
+    bound = round_bound(size)
+    for round_index in range(bound):
         keep = min(size, VIOLATORS_PER_ROW << (round_index // 2))
         rows, cols = pairs // size, pairs % size
         costs = edge_costs(rows, cols)
         pairs, rows, cols, costs = restrict(pairs, rows, cols, costs, limit)
         solved = sparse_solve(size, rows, cols, costs, warm=state)
         if solved is None:  # cannot happen: the rank pairs (and dummies) hold a perfect matching
-            raise RuntimeError("candidate graph has no perfect matching")
+            raise RuntimeError(f"sparse grow-and-certify: the candidate graph of round {round_index} "
+                               f"({pairs.size} pairs, size {size}) has no perfect matching")
         col_of_row, v, u, augmented = solved
         stats["rounds"] += 1
         stats["edges"] = int(pairs.size)
@@ -99,7 +104,14 @@ def grow_and_certify(size, pairs, state, edge_costs, violators, limit=None, seed
         if pairs is None:
             return col_of_row, u, v, stats
         state = (col_of_row, v)
-    raise RuntimeError(f"no certificate after {MAX_ROUNDS} rounds")
+    raise SolverLimitError(stage_limit_message("sparse grow-and-certify", bound,
+                                               f"size {size}, {stats['edges']} pairs, no certificate"))
+
+
+def round_bound(size):
+    """Most rounds of :func:`grow_and_certify` for a problem of ``size`` rows: ``MAX_ROUNDS`` beyond
+    the ``2·log2(size)`` rounds in which the pairs added per row double up to every column."""
+    return MAX_ROUNDS + 2 * max(1, int(size)).bit_length()
 
 
 def row_violators(lifted, local_rows, local_columns, kth, limit, u, v, tol, keep):

@@ -1,0 +1,287 @@
+"""Certificates that cannot be fooled and solver stages that cannot run forever (issue 18, items 1-4).
+
+Each test here fails on the code before the fix: the zero bottleneck hung (its strict test squared a
+negative limit) and was rejected by ``verify_points``; NaN duals passed both certificates; a dual
+shift widened ``verify_points``' tolerance until a random permutation passed; NaN costs were taken
+for forbidden pairs, a wrong claimed cost verified, and ``n_slots`` was ``slot_of.max() + 1``.
+"""
+
+from dataclasses import replace
+from functools import lru_cache
+from unittest import mock
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+import swarmshape.assignment.sparse.bottleneck as bottleneck
+from swarmshape.assignment import SPARSE_MIN_DRONES, Objective, assign, cost_matrix, verify, verify_points
+from swarmshape.assignment.sparse import saturates_within
+from swarmshape.model.formations import grid_formation, sphere_formation
+
+seeds = st.integers(0, 2**32 - 1)
+
+
+class RanAway(Exception):
+    """A loop called its test more often than any bounded stage would (the old code never ended)."""
+
+
+def limited(function, calls=500, replacement=None):
+    """``function`` (or ``replacement``) that raises :class:`RanAway` past ``calls`` calls."""
+    count = {"calls": 0}
+
+    def wrapper(*args, **kwargs):
+        count["calls"] += 1
+        if count["calls"] > calls:
+            raise RanAway(f"{function.__name__} called more than {calls} times")
+        return (replacement or function)(*args, **kwargs)
+
+    return wrapper
+
+
+def swap_two(slot_of, rng):
+    """``slot_of`` with two assigned drones' slots exchanged (a different, worse matching)."""
+    assigned = np.nonzero(slot_of >= 0)[0]
+    i, j = rng.choice(assigned, 2, replace=False)
+    swapped = slot_of.copy()
+    swapped[[i, j]] = swapped[[j, i]]
+    return swapped
+
+
+def with_cost(result, positions, slots, slot_of):
+    """``result`` with matching ``slot_of`` and the cost that matching really has (so only the duals can fail)."""
+    assigned = np.nonzero(slot_of >= 0)[0]
+    costs = cost_matrix(positions, slots, result.objective)[assigned, slot_of[assigned]]
+    claimed = costs.max() if result.objective is Objective.BOTTLENECK else costs.sum()
+    return replace(result, slot_of=slot_of, cost=float(claimed))
+
+
+def zero_move_instance(seed, n, extra, spread_m):
+    """Drones already on slots: ``extra > 0`` slots more (empty ones), ``extra < 0`` spare drones."""
+    rng = np.random.default_rng(seed)
+    points = rng.normal(0.0, spread_m, (n + max(extra, 0), 3))
+    positions = points[:n] if extra >= 0 else points
+    slots = points[rng.permutation(points.shape[0])]
+    if extra < 0:
+        slots = slots[: n + extra]
+    return positions, slots
+
+
+# --- 1. the bottleneck of a zero move ----------------------------------------------------------
+
+def test_a_negative_limit_admits_no_pair():
+    points = np.random.default_rng(0).normal(size=(20, 3))
+    for strict in (True, False):
+        assert not saturates_within(points, points, -1e-9, strict=strict)[0]  # the old test squared it: 1e-18
+        assert saturates_within(points, points, 0.0, strict=False)[0]  # every drone on its slot, within 0 m
+    assert not saturates_within(points, points, 0.0, strict=True)[0]  # nothing is shorter than 0
+
+
+@settings(max_examples=6, deadline=None)
+@given(seed=seeds, extra=st.sampled_from([0, 37, -37]), spread_m=st.sampled_from([0.01, 1.0, 300.0]))
+def test_a_zero_move_has_a_zero_bottleneck_at_scale_and_it_certifies(seed, extra, spread_m):
+    positions, slots = zero_move_instance(seed, SPARSE_MIN_DRONES + 1, extra, spread_m)
+    with mock.patch.object(bottleneck, "saturates_within", limited(bottleneck.saturates_within)):
+        result = assign(positions, slots, objective="bottleneck")  # hung before the fix
+    assert result.method == "sparse" and result.cost == 0.0 and result.max_distance_m == 0.0
+    assigned = np.nonzero(result.slot_of >= 0)[0]
+    np.testing.assert_array_equal(positions[assigned], slots[result.slot_of[assigned]])
+    assert verify_points(positions, slots, result)
+    assert verify(cost_matrix(positions, slots, "bottleneck"), result)
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=seeds, n=st.integers(1, 40), extra=st.integers(-5, 5))
+def test_verify_points_accepts_the_zero_bottleneck_on_the_dense_path(seed, n, extra):
+    extra = max(extra, 1 - n)
+    positions, slots = zero_move_instance(seed, n, extra, 10.0)
+    result = assign(positions, slots, objective="bottleneck")
+    assert result.method == "dense" and result.cost == 0.0
+    assert verify(cost_matrix(positions, slots, "bottleneck"), result)
+    assert verify_points(positions, slots, result)  # rejected before the fix (the same sign bug)
+
+
+# --- 2. non-finite duals -----------------------------------------------------------------------
+
+@settings(max_examples=80, deadline=None)
+@given(seed=seeds, n=st.integers(2, 10), extra=st.integers(-3, 3), objective=st.sampled_from(list(Objective)),
+       side=st.sampled_from(["drone", "slot"]), bad=st.sampled_from([np.nan, np.inf, -np.inf]),
+       swap=st.booleans())
+def test_non_finite_duals_never_pass_either_certificate(seed, n, extra, objective, side, bad, swap):
+    rng = np.random.default_rng(seed)
+    m = max(2, n + extra)
+    positions, slots = rng.normal(0, 10, (n, 3)), rng.normal(0, 10, (m, 3))
+    result = assign(positions, slots, objective=objective)
+    if swap:  # a different (worse) matching, with the cost it really has
+        result = with_cost(result, positions, slots, swap_two(result.slot_of, rng))
+    duals = (result.drone_duals if side == "drone" else result.slot_duals).copy()
+    duals[rng.integers(duals.size)] = bad
+    broken = replace(result, **{f"{side}_duals": duals})
+    cost = cost_matrix(positions, slots, objective)
+    assert verify(cost, broken) is False
+    assert verify_points(positions, slots, broken) is False
+
+
+@pytest.mark.parametrize("objective", list(Objective))
+def test_a_non_finite_claimed_cost_never_passes(objective):
+    rng = np.random.default_rng(4)
+    positions, slots = rng.normal(0, 10, (9, 3)), rng.normal(0, 10, (9, 3))
+    result = assign(positions, slots, objective=objective)
+    for claimed in (np.nan, np.inf):
+        assert not verify(cost_matrix(positions, slots, objective), replace(result, cost=claimed))
+        assert not verify_points(positions, slots, replace(result, cost=claimed))
+
+
+# --- 3. the tolerance is relative to the costs, not to the duals --------------------------------
+
+@lru_cache(maxsize=None)
+def show_result(objective):
+    """A sparse result of the show geometry at ``SPARSE_MIN_DRONES`` drones (grid to a sphere)."""
+    n = SPARSE_MIN_DRONES
+    positions = grid_formation(n, columns=32, spacing_m=2.5).offsets
+    slots = sphere_formation(n, radius_m=40.0).offsets + [0.0, 0.0, 60.0]
+    return positions, slots, assign(positions, slots, objective=objective)
+
+
+@settings(max_examples=25, deadline=None)
+@given(objective=st.sampled_from(["sum", "sum_squared"]), seed=seeds,
+       shift=st.floats(1e9, 1e16) | st.floats(-1e16, -1e9))
+def test_a_dual_shift_does_not_let_a_random_permutation_pass(objective, seed, shift):
+    positions, slots, result = show_result(objective)
+    assert result.method == "sparse"
+    permutation = np.random.default_rng(seed).permutation(result.slot_of.size)
+    shifted = replace(with_cost(result, positions, slots, permutation), drone_duals=result.drone_duals + shift,
+                      slot_duals=result.slot_duals - shift)  # u + c, v - c: the same LP value
+    assert not verify_points(positions, slots, shifted)  # passed before the fix (tolerance 1e-9 · max |u|)
+    assert not verify(cost_matrix(positions, slots, objective), shifted)
+
+
+@settings(max_examples=10, deadline=None)
+@given(objective=st.sampled_from(["sum", "sum_squared"]), shift=st.floats(-1e4, 1e4))
+def test_a_modest_dual_shift_of_the_optimum_still_verifies(objective, shift):
+    positions, slots, result = show_result(objective)
+    assert verify_points(positions, slots, result) and verify(cost_matrix(positions, slots, objective), result)
+    shifted = replace(result, drone_duals=result.drone_duals + shift, slot_duals=result.slot_duals - shift)
+    assert verify_points(positions, slots, shifted)
+
+
+# --- 4. NaN costs, the claimed cost, n_slots ----------------------------------------------------
+
+@settings(max_examples=30, deadline=None)
+@given(seed=seeds, i=st.integers(0, 6), j=st.integers(0, 8), bad=st.sampled_from([np.nan, -np.inf]))
+def test_verify_names_a_nan_cost_instead_of_forbidding_the_pair(seed, i, j, bad):
+    rng = np.random.default_rng(seed)
+    positions, slots = rng.normal(0, 10, (7, 3)), rng.normal(0, 10, (9, 3))
+    result = assign(positions, slots)
+    cost = cost_matrix(positions, slots)
+    cost[i, j] = bad
+    with pytest.raises(ValueError, match=rf"^cost: entry \({i}, {j}\) is (nan|-inf)"):
+        verify(cost, result)
+
+
+def test_an_infinite_cost_is_still_a_forbidden_pair():
+    rng = np.random.default_rng(5)
+    positions, slots = rng.normal(0, 10, (30, 3)), rng.normal(0, 10, (30, 3))
+    forbidden = rng.random((30, 30)) < 0.3
+    np.fill_diagonal(forbidden, False)
+    for objective in ("sum", "sum_squared", "bottleneck"):
+        result = assign(positions, slots, objective=objective, forbidden=forbidden)
+        cost = np.where(forbidden, np.inf, cost_matrix(positions, slots, objective))
+        assert verify(cost, result)
+        assert not verify(np.where(forbidden, np.inf, cost_matrix(positions, slots, objective)) * 0.5, result)
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=seeds, n=st.integers(2, 12), extra=st.integers(-3, 3), objective=st.sampled_from(list(Objective)),
+       factor=st.floats(0.5, 0.999) | st.floats(1.001, 2.0))
+def test_a_wrong_claimed_cost_never_verifies(seed, n, extra, objective, factor):
+    rng = np.random.default_rng(seed)
+    positions, slots = rng.normal(0, 10, (n, 3)), rng.normal(0, 10, (max(2, n + extra), 3))
+    result = assign(positions, slots, objective=objective)
+    assert verify(cost_matrix(positions, slots, objective), result) and verify_points(positions, slots, result)
+    wrong = replace(result, cost=result.cost * factor)  # e.g. halved: verified before the fix
+    assert not verify(cost_matrix(positions, slots, objective), wrong)
+    assert not verify_points(positions, slots, wrong)
+
+
+@pytest.mark.parametrize("objective", ["sum", "sum_squared"])
+def test_a_wrong_claimed_cost_never_verifies_at_scale(objective):
+    positions, slots, result = show_result(objective)
+    assert verify_points(positions, slots, result)
+    for factor in (0.5, 1 - 1e-6, 1 + 1e-6):
+        assert not verify_points(positions, slots, replace(result, cost=result.cost * factor))
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=seeds, n=st.integers(1, 12), extra=st.integers(0, 40), levels=st.integers(1, 6))
+def test_n_slots_is_the_number_of_slots_also_with_priorities(seed, n, extra, levels):
+    rng = np.random.default_rng(seed)
+    m = n + extra
+    positions, slots = rng.normal(0, 10, (n, 3)), rng.normal(0, 10, (m, 3))
+    priority = rng.integers(0, levels, m).astype(float)
+    assert assign(positions, slots, slot_priority=priority).n_slots == m  # slot_of.max() + 1 before the fix
+    assert assign(positions, slots, slot_priority=-np.arange(m)).n_slots == m
+    assert assign(slots, positions).n_slots == n  # spare drones
+
+
+def test_n_slots_on_the_sparse_priority_path_and_in_the_certificate():
+    rng = np.random.default_rng(6)
+    n, m = SPARSE_MIN_DRONES, SPARSE_MIN_DRONES + 50
+    positions, slots = rng.normal(0, 30, (n, 3)), rng.normal(0, 30, (m, 3))
+    result = assign(positions, slots, slot_priority=-np.arange(m))  # the last 50 slots stay empty
+    assert result.method == "sparse" and result.n_slots == m and result.slot_of.max() + 1 == n
+    plain = assign(positions[:30], slots[:40])
+    assert not verify(cost_matrix(positions[:30], slots[:40]), replace(plain, n_slots=39))
+
+
+# --- 5. every iterative stage has a bound -------------------------------------------------------
+
+def test_grow_and_certify_stops_at_its_bound_with_an_error_naming_it():
+    from swarmshape.assignment import SolverLimitError
+    from swarmshape.assignment.sparse.scale import grow_and_certify, round_bound
+
+    size = 20
+    costs = np.random.default_rng(7).random((size, size))
+    identity = np.arange(size) * (size + 1)
+    others = np.setdiff1d(np.arange(size * size), identity)
+
+    def violators(col_of_row, u, v, tol, keep, round_index):  # a new pair every round: never certified
+        key = others[round_index]
+        return np.array([key // size]), np.array([key % size])
+
+    with pytest.raises(SolverLimitError, match=rf"^sparse grow-and-certify: no end after {round_bound(size)} steps"):
+        grow_and_certify(size, identity, None, lambda rows, cols: costs[rows, cols], violators)
+    assert round_bound(size) < others.size  # the bound, not the graph, ended it
+
+
+def _never_lower(strict_only):
+    """A ``saturates_within`` that always succeeds without lowering the bound (strict tests only, if asked)."""
+    real = bottleneck.saturates_within
+
+    def fake(rows, columns, limit, col_of_row=None, strict=False):
+        if strict_only and not strict:
+            return real(rows, columns, limit, col_of_row, strict)
+        return True, np.array(col_of_row, dtype=np.int64)
+
+    return fake
+
+
+@pytest.mark.parametrize("stage, strict_only", [("bottleneck bisection", False), ("bottleneck strict tests", True)])
+def test_the_bottleneck_loops_stop_at_their_bounds_with_an_error_naming_them(stage, strict_only):
+    from swarmshape.assignment import SolverLimitError
+
+    rng = np.random.default_rng(0)  # the squared start's longest move (18.4 m) is above the bound 14.8 m
+    rows, columns = rng.normal(0, 10, (30, 3)), rng.normal(0, 10, (30, 3)) + [5.0, 0.0, 0.0]
+    runaway = limited(bottleneck.saturates_within, replacement=_never_lower(strict_only))
+    with mock.patch.object(bottleneck, "saturates_within", runaway):
+        with pytest.raises(SolverLimitError, match=rf"^{stage}: no end after \d+ steps"):
+            bottleneck.solve_bottleneck_points(rows, columns)
+
+
+def test_the_bounds_hold_for_every_normal_run():
+    from swarmshape.assignment.sparse.bottleneck import bisection_bound, strict_bound
+
+    assert bisection_bound(0.0, 0.0) >= 2 and bisection_bound(0.0, 1e308) < 2200  # float64's range
+    assert bisection_bound(10.0, 20.0) == int(np.ceil(1 - np.log2(1e-7))) + 2
+    assert strict_bound(96.0, 100.0, 0.5, 10**8) == 10 and strict_bound(0.0, 1.0, 0.0, 50) == 52
