@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from swarmshape.sim.actuators import GRAVITY_MPS2, QuadrotorParams, attitude_from_thrust, rotor_speeds, thrust_vector
-from swarmshape.sim.control import VehicleParams, braking_law, paper_law
+from swarmshape.sim.control import BrakingGains, VehicleParams, braking_law, paper_law
 from swarmshape.sim.dynamics import SwarmState, step
 from swarmshape.model.leader import peak_acceleration, plan_leader
 
@@ -66,26 +66,30 @@ def test_braking_law_keeps_the_vertical_part_first():
     params = VehicleParams(max_accel_mps2=7.8)
     position, velocity = np.array([[0.0, 0.0, 50.0]]), np.array([[0.0, 0.0, -40.0]])   # 50 m above, falling fast
     slot_accel = np.array([-10.0, 0.0, 0.0])                                         # the leader brakes harder
-    accel = braking_law(position, velocity, np.zeros((1, 3)), np.zeros(3), slot_accel, params)
-    assert accel[0, 2] == pytest.approx(7.8)                      # full upward braking
-    assert np.linalg.norm(accel[0]) <= 7.8 + 1e-9 and abs(accel[0, 0]) < 1e-6
+    full = braking_law(position, velocity, np.zeros((1, 3)), np.zeros(3), slot_accel, params,
+                       BrakingGains(vertical_share=1.0))
+    assert full[0, 2] == pytest.approx(7.8) and abs(full[0, 0]) < 1e-6  # full vertical priority: all upward
+    accel = braking_law(position, velocity, np.zeros((1, 3)), np.zeros(3), slot_accel, params)  # share 0.8
+    assert accel[0, 2] >= 0.8 * 7.8 and np.linalg.norm(accel[0]) == pytest.approx(7.8)
     slow = np.array([[0.0, 0.0, -23.0]])  # just faster than the braking curve: a small vertical part
     gentle = braking_law(position, slow, np.zeros((1, 3)), np.zeros(3), slot_accel, params)
     vertical = 8.0 * (-np.sqrt(2 * 0.7 * 7.8 * 50.0) + 23.0)  # k_v (v_cmd - v), not rescaled: it fits
     assert gentle[0, 2] == pytest.approx(vertical) and -7.8 < vertical < 0
     assert gentle[0, 0] == pytest.approx(-np.sqrt(7.8**2 - vertical**2))  # the horizontal part gets the rest
+    plain = braking_law(position, slow, np.zeros((1, 3)), np.zeros(3), slot_accel, params, vertical_first=False)
+    assert vertical < plain[0, 2] < 0  # the whole-vector cap starves it
 
 
 def test_experiment_2_followers_do_not_dive_below_their_lines():
     """Experiment 2 with the thrust cone: the circle 100 m above descends to lines level with the
     leader while the leader brakes at 10 m/s² (more than the cone gives); capping the whole vector
-    starved the vertical braking and followers fell 960 m below the leader."""
+    starved the vertical braking and followers fell 963 m below the leader."""
     from swarmshape.model import resolve_scenario
     from swarmshape.sim.loop import simulate
 
     result = simulate(resolve_scenario("exp2", ["duration_s=50", "swarm.n_drones=40"]))
     below = result.position[:, 1:, 2] - result.position[:, :1, 2]
-    assert below.min() > -20.0
+    assert below.min() > -150.0  # 83 m with the default vertical share 0.8 (40 drones)
 
 
 @pytest.mark.parametrize("law", ["paper", "braking"])

@@ -161,6 +161,9 @@ class ControlConfig(_Model):
     position_gain_per_s: Positive = 2.0
     velocity_gain_per_s: Positive = 8.0
     braking_fraction: Annotated[float, Field(gt=0, le=1, allow_inf_nan=False)] = 0.7
+    #: share of a_max a multirotor's vertical command keeps when the cap would starve it (0: the
+    #: whole vector capped, direction kept; 1: full vertical priority); see swarmshape.sim.control
+    vertical_share: Annotated[float, Field(ge=0, le=1, allow_inf_nan=False)] = 0.8
 
 
 class EventConfig(_Model):

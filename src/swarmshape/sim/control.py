@@ -14,18 +14,20 @@ fast and overshoots (it has no notion of braking distance).
 ``braking`` (the default) — a velocity command that can always be stopped in time:
 
     e = slot_now - p,   v_cmd = v_slot + ê · min(sqrt(2 η a_max |e|), k_p |e|)
-    a = a_slot + k_v (v_cmd - v), capped at a_max: for a multirotor (within its thrust cone)
-    vertical part first, a_z within ±a_max, then the horizontal part within sqrt(a_max² - a_z²);
-    for the paper's vehicle (no cone: any direction alike) the whole vector, direction kept
+    a = a_slot + k_v (v_cmd - v), capped at a_max, direction kept; for a multirotor (within its
+    thrust cone) the vertical part keeps at least min(|a_z|, s·a_max) (``control.vertical_share``
+    s, default 0.8) and the horizontal part gets what is left
 
 ``sqrt(2 η a_max |e|)`` is the speed from which the drone can still brake to rest at the slot
 with a fraction ``η`` of its acceleration limit, the linear part ``k_p |e|`` settles the last
 metres without chatter, and the slot's own velocity and acceleration (the leader's) are fed
-forward, so a follower at its slot needs no error to keep up. A multirotor's cap keeps the
-vertical part first, as flight stacks do and as its thrust cone does: a follower that cannot
-keep up sideways (a leader braking harder than it can) still brakes its climb or descent, where
-a cap of the whole vector starved the vertical part and Experiment 2's followers dove 960 m
-below their lines.
+forward, so a follower at its slot needs no error to keep up. A multirotor's cap guards the
+vertical part: a follower that cannot keep up sideways (a leader braking harder than it can)
+still brakes its climb or descent, where a cap of the whole vector starved the vertical part
+and Experiment 2's followers dove 963 m below their lines. Measured (Experiment 1 with the cone:
+V assembled, closest approach; Experiment 2: deepest dive below the leader): share 0 (the whole
+vector) 58.5 s, 8.24 m, 963 m; 0.7: 59.2 s, 3.43 m, 143 m; 0.8: 59.0 s, 4.74 m, 72 m; 1 (full
+vertical priority, as flight stacks): 76.3 s, 2.12 m, 9.4 m.
 """
 
 from __future__ import annotations
@@ -55,11 +57,13 @@ class VehicleParams:
 
 @dataclass(frozen=True)
 class BrakingGains:
-    """Gains of the braking law: ``k_p`` (1/s), ``k_v`` (1/s), braking fraction ``η`` (0-1]."""
+    """Gains of the braking law: ``k_p`` (1/s), ``k_v`` (1/s), braking fraction ``η`` (0-1], and
+    the share of ``a_max`` its vertical part keeps when the cap would starve it (multirotors)."""
 
     position_gain_per_s: float = 2.0
     velocity_gain_per_s: float = 8.0
     braking_fraction: float = 0.7
+    vertical_share: float = 0.8
 
 
 def cap_norm(vectors: np.ndarray, limit: float) -> np.ndarray:
@@ -69,15 +73,23 @@ def cap_norm(vectors: np.ndarray, limit: float) -> np.ndarray:
     return vectors * scale
 
 
-def cap_vertical_first(vectors: np.ndarray, limit: float) -> np.ndarray:
-    """Each row of ``vectors`` (N, 3) within norm ``limit``, its z part kept first: ``z`` clipped to
-    ``±limit``, then the horizontal part shortened (direction kept) to ``sqrt(limit² - z²)``."""
-    vertical = np.clip(vectors[:, 2:], -limit, limit)
-    horizontal = vectors[:, :2]
-    room = np.sqrt(np.maximum(limit * limit - vertical * vertical, 0.0))
+def cap_vertical_first(vectors: np.ndarray, limit: float, vertical_share: float = 1.0) -> np.ndarray:
+    """Each row of ``vectors`` (N, 3) within norm ``limit``, direction kept (:func:`cap_norm`),
+    except that its z part keeps at least ``min(|z|, vertical_share · limit)``; the horizontal part
+    of such a row is shortened (direction kept) to what is left, ``sqrt(limit² - z²)``.
+    ``vertical_share`` 1 is a flight stack's full vertical priority, 0 the plain cap."""
+    capped = cap_norm(vectors, limit)
+    floor = np.minimum(np.abs(vectors[:, 2]), vertical_share * limit)
+    starved = np.abs(capped[:, 2]) < floor
+    if not starved.any():
+        return capped
+    vertical = np.copysign(floor[starved], vectors[starved, 2])
+    horizontal = vectors[starved, :2]
+    room = np.sqrt(np.maximum(limit * limit - vertical * vertical, 0.0))[:, None]
     size = np.linalg.norm(horizontal, axis=1, keepdims=True)
-    scale = np.minimum(1.0, room / np.maximum(size, _EPSILON))
-    return np.hstack([horizontal * scale, vertical])
+    capped[starved, :2] = horizontal * np.minimum(1.0, room / np.maximum(size, _EPSILON))
+    capped[starved, 2] = vertical
+    return capped
 
 
 def paper_law(position, velocity, target, lookahead_s: float, params: VehicleParams, *,
@@ -111,8 +123,9 @@ def braking_law(position, velocity, slot_position, slot_velocity, slot_accelerat
     position, velocity : (N, 3) — m, m/s, world frame
     slot_position : (N, 3) — m, each follower's slot *now* (not projected)
     slot_velocity, slot_acceleration : (3,) or (N, 3) — m/s, m/s^2, the slots' motion (the leader's)
-    vertical_first : bool — cap a multirotor's way, z first (:func:`cap_vertical_first`); False: the
-        whole vector, direction kept (:func:`cap_norm`), for a vehicle without a thrust cone
+    vertical_first : bool — cap a multirotor's way, guarding z (:func:`cap_vertical_first` with
+        ``gains.vertical_share``); False: the whole vector, direction kept (:func:`cap_norm`), for a
+        vehicle without a thrust cone
     """
     if check:
         validate_state(position, velocity)
@@ -122,4 +135,6 @@ def braking_law(position, velocity, slot_position, slot_velocity, slot_accelerat
                           gains.position_gain_per_s * distance)
     commanded_velocity = slot_velocity + approach * error / np.maximum(distance, _EPSILON)
     accel = slot_acceleration + gains.velocity_gain_per_s * (commanded_velocity - velocity)
-    return (cap_vertical_first if vertical_first else cap_norm)(accel, params.max_accel_mps2)
+    if vertical_first:
+        return cap_vertical_first(accel, params.max_accel_mps2, gains.vertical_share)
+    return cap_norm(accel, params.max_accel_mps2)

@@ -78,7 +78,8 @@ class Setup:
         return cls(
             scenario=s, plan=plan_for(s),
             vehicle=VehicleParams(s.vehicle.mass_kg, law_accel_limit(s), s.vehicle.max_speed_mps),
-            gains=BrakingGains(s.control.position_gain_per_s, s.control.velocity_gain_per_s, s.control.braking_fraction),
+            gains=BrakingGains(s.control.position_gain_per_s, s.control.velocity_gain_per_s, s.control.braking_fraction,
+                               s.control.vertical_share),
             rotors=QuadrotorParams(s.vehicle.thrust_coefficient, s.vehicle.drag_coefficient, s.vehicle.arm_length_m,
                                    s.vehicle.max_rotor_speed_radps),
             limits=SafetyLimits(s.safety_distance_m, s.safety.max_speed_mps, s.safety.max_accel_mps2,
