@@ -21,7 +21,8 @@ def test_builtin_scenarios_exist():
     assert {p.name for p in builtin_scenarios().values()} <= {p.name for p in SCENARIO_FILES}
 
 
-SMALLER = {"show16k.toml": ["swarm.n_drones=400", "formations.grid.columns=20"]}  # the full size is benchmarked
+SMALLER = {"show16k.toml": ["swarm.n_drones=400", "formations.grid.columns=20"],
+           "show25k.toml": ["swarm.n_drones=400", "formations.grid.columns=20"]}  # the full sizes are benchmarked
 
 
 @pytest.mark.parametrize("path", SCENARIO_FILES, ids=lambda p: p.name)

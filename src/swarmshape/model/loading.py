@@ -23,7 +23,8 @@ parse_toml = tomllib.loads
 _PACKAGE = Path(__file__).resolve().parents[1]  # swarmshape/
 SCENARIO_DIR = next((d for d in (_PACKAGE / "scenarios", _PACKAGE.parents[1] / "scenarios") if d.is_dir()),
                     _PACKAGE / "scenarios")
-BUILTIN = {"exp1": "exp1-v-formation.toml", "exp2": "exp2-circle-to-lines.toml", "show16k": "show16k.toml"}
+BUILTIN = {"exp1": "exp1-v-formation.toml", "exp2": "exp2-circle-to-lines.toml", "show16k": "show16k.toml",
+           "show25k": "show25k.toml"}
 
 
 def read_scenario_data(path: str | Path) -> dict:
