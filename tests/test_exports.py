@@ -332,9 +332,9 @@ def test_animate_rejects_a_bad_output_name(run_dir, tmp_path, capsys):
 
 
 def test_check_of_a_show_too_packed_to_list_every_pair_still_refuses(monkeypatch):
-    from swarmshape.shows import crazyswarm2
+    from swarmshape.shows import crazyflie_check
 
-    monkeypatch.setattr(crazyswarm2, "MAX_CANDIDATES", 3)
+    monkeypatch.setattr(crazyflie_check, "MAX_CANDIDATES", 3)
     time = np.arange(0.0, 2.01, 0.5)
     fits = [fit_poly7(time, np.tile([0.1 * k, 0.0, 1.0], (5, 1)), np.zeros((5, 3))) for k in range(4)]
     check = check_flights(np.arange(4), np.zeros(4), fits, time)  # 6 pairs, all 10-30 cm apart

@@ -5,8 +5,8 @@ sets as show tools ask for it (:mod:`~swarmshape.shows.planning`)."""
 
 from swarmshape.shows.crazyflie import CRAZYFLIE_MAX_PIECES, HEADER as CRAZYFLIE_HEADER, Poly7Fit, Poly7Table, \
     evaluate, fit_poly7, room_transform, run_bounding_box
-from swarmshape.shows.crazyswarm2 import (CRAZYFLIE_LIMITS, CrazyflieLimitError, CrazyflieLimits, Crazyswarm2Report,
-                                          FlightCheck, check_flights, export_crazyswarm2)
+from swarmshape.shows.crazyflie_check import CRAZYFLIE_LIMITS, CrazyflieLimits, FlightCheck, check_flights
+from swarmshape.shows.crazyswarm2 import CrazyflieLimitError, Crazyswarm2Report, export_crazyswarm2
 from swarmshape.shows.planning import (MATCHING_METHODS, TRANSITION_METHODS, MatchResult, TransitionPlan,
                                        match_points, plan_transition, transition_clearance)
 from swarmshape.shows.skybrush import (SKYBRUSH_HEADER, SkybrushFormatError, export_skybrush, read_skybrush,
