@@ -1,13 +1,20 @@
-"""`swarmshape serve` under the plugin's requests: latency at 100, 1,000 and 16,000 drones, and load.
+"""`swarmshape serve` under the plugin's requests: latency at 100 to 25,000 drones, the plan-* operations, and load.
 
-Run:  python benchmarks/bench_serve.py [--sizes 100 1000 16000] [--repeats 5] [--clients 4] [--requests 40]
+Run:  python benchmarks/bench_serve.py [--sizes 100 1000 16000 25000] [--repeats 5] [--plan-size 16000]
+                                       [--clients 4] [--requests 40]
 
 Starts ``swarmshape serve`` as its own process on a free loopback port and calls it as Skybrush
 Studio for Blender does (gzip-compressed JSON POSTs with urllib). Point sets are show-like: a
 take-off grid (3 m spacing) to a sphere shell in the sky. Reported per endpoint and size: p50 and
 p95 latency over ``--repeats`` requests, with the server's peak resident memory (VmHWM) at the
-end; then throughput of ``--requests`` 1,000-drone ``match-points`` calls from ``--clients``
-concurrent clients, and a check that the server still answers correctly after bad requests.
+end (from 16,000 drones the repeats are fewer, each with a new random order of the grid, so no
+two requests are the same). Then each plan-* operation at ``--plan-size`` drones, one request each:
+``plan-takeoff`` and ``decompose`` on a take-off grid 2 m apart under a 3 m safety distance (the
+king's graph: 4 layers), ``plan-landing`` from a sphere shell over the grid (columns of drones
+closer than 3 m horizontally), ``plan-smart-rth`` from the sphere to the grid 3 m apart (drone ``i``
+of the sphere to home ``i`` of the grid, in the formations' own order). Then throughput of
+``--requests`` 1,000-drone ``match-points`` calls from ``--clients`` concurrent clients, and a check
+that the server still answers correctly after bad requests.
 """
 
 from __future__ import annotations
@@ -47,6 +54,32 @@ def points(n, seed=0):
     return source.tolist(), target.tolist()
 
 
+def plan_requests(n):
+    """The plan-* requests at ``n`` drones, as the plugin builds them (see the module docstring)."""
+    columns = int(math.ceil(math.sqrt(n)))
+    tight = grid_formation(n, columns=columns, spacing_m=2.0).offsets.tolist()
+    home = grid_formation(n, columns=columns, spacing_m=3.0).offsets + [0.0, 0.0, 10.0]
+    radius = max(15.0, 1.2 * math.sqrt(n))
+    sky = sphere_formation(n, radius_m=radius).offsets + [0.0, 0.0, 60.0 + radius]
+    return [("plan-takeoff", {"version": 1, "min_distance": 3.0, "points": tight}),
+            ("decompose", {"version": 1, "method": "balanced", "min_distance": 3.0, "points": tight}),
+            ("plan-landing", {"version": 1, "points": sky.tolist(), "min_distance": 3.0, "velocity": 1.0,
+                              "target_altitude": 0.0, "spindown_time": 5.0}),
+            ("plan-smart-rth", {"version": 1, "source": sky.tolist(), "target": home.tolist(),
+                                "max_velocity_xy": 8.0, "max_velocity_z": 3.0, "max_acceleration": 4.0,
+                                "min_distance": 3.0, "rth_model": "straight_line_with_neck"})]
+
+
+def describe(endpoint, answer):
+    if "groups" in answer:
+        return (f"{answer['num_groups']} groups (lower bound {answer['lower_bound']}, minimal {answer['minimal']})"
+                + (f", downwash {answer['downwash']:.0f}" if "downwash" in answer else ""))
+    if "inner_points" in answer:
+        return (f"last arrival {answer['total_duration']:.1f} s, clearance {answer['clearance']:.3f} m, "
+                f"{sum(map(len, answer['inner_points'])):,} inner points")
+    return f"last landing {answer['total_duration']:.1f} s"
+
+
 def peak_mb(pid):
     with open(f"/proc/{pid}/status") as status:
         for line in status:
@@ -57,8 +90,9 @@ def peak_mb(pid):
 
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--sizes", type=int, nargs="+", default=[100, 1000, 16000])
+    parser.add_argument("--sizes", type=int, nargs="+", default=[100, 1000, 16000, 25000])
     parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--plan-size", type=int, default=16000)
     parser.add_argument("--clients", type=int, default=4)
     parser.add_argument("--requests", type=int, default=40)
     args = parser.parse_args(argv)
@@ -80,10 +114,12 @@ def main(argv=None):
                   "transition_method": "const_jerk", "matching_method": "optimal"}
         print(f"{'endpoint':<16} {'N':>6} {'p50 s':>8} {'p95 s':>8} {'server peak MB':>15}  answer")
         for n in args.sizes:
-            source, target = points(n)
             for endpoint, extra in (("match-points", {}), ("plan-transition", limits)):
+                if n > 16000 and endpoint == "match-points":
+                    continue
                 times, answer = [], None
-                for _ in range(args.repeats if n < 16000 else max(2, args.repeats // 2)):
+                for repeat in range(args.repeats if n < 16000 else max(2, args.repeats // 2)):
+                    source, target = points(n, seed=repeat)
                     start = time.perf_counter()
                     status, answer = post(root, f"operations/{endpoint}", {"version": 1, "source": source,
                                                                           "target": target, **extra})
@@ -94,6 +130,13 @@ def main(argv=None):
                 if endpoint == "plan-transition":
                     note += f", duration {answer['durations'][0]:.1f} s"
                 print(f"{endpoint:<16} {n:>6} {p50:8.3f} {p95:8.3f} {peak_mb(server.pid):15.0f}  {note}", flush=True)
+        print(f"\n{'endpoint':<16} {'N':>6} {'wall s':>8} {'server peak MB':>15}  answer")
+        for endpoint, request in plan_requests(args.plan_size):
+            start = time.perf_counter()
+            status, answer = post(root, f"operations/{endpoint}", request)
+            wall = time.perf_counter() - start
+            note = describe(endpoint, answer) if status == 200 else f"status {status}: {answer['detail']}"
+            print(f"{endpoint:<16} {args.plan_size:>6} {wall:8.2f} {peak_mb(server.pid):15.0f}  {note}", flush=True)
         source, target = points(1000, seed=1)
         expected = post(root, "operations/match-points", {"version": 1, "source": source, "target": target})[1]
         bad = [post(root, "operations/match-points", {"version": 1, "source": [[0, 0]], "target": [[0, 0, 0]]}),

@@ -66,7 +66,7 @@ def test_version_and_limits_as_the_client_reads_them(server):
     assert status == 200 and kind == "application/json"
     assert tuple(int(p) for p in version["version"].split(".")) >= (2, 31, 3)  # the plugin's minimum backend
     status, _, limits = call(server, "queries/limits")
-    assert status == 200 and limits.get("num_drones") is None  # absent: the client reads it as infinity
+    assert status == 200 and limits["num_drones"] == MAX_POINTS >= 25_000  # what is refused above it
     assert {"match-points", "plan-transition"} <= set(limits["features"])
 
 
@@ -122,7 +122,7 @@ BAD = [
     ("operations/match-points", {"version": 1, "source": [[0, 0]], "target": [[0, 0, 0]]}, "source.0"),
     ("operations/match-points", {"version": 2, "source": [[0, 0, 0]], "target": [[0, 0, 0]]}, "version"),
     ("operations/match-points", {"version": 1, "source": [[0, 0, float("nan")]], "target": [[0, 0, 0]]},
-     "non-finite"),
+     "source.0.2: Input should be a finite number"),
     ("operations/match-points", {"version": 1, "source": [], "target": [[0, 0, 0]]}, "source: List should have at least 1 item"),
     ("operations/match-points", {"version": 1, "source": [[0, 0, 0]], "target": [[1, 0, 0]], "radius": -1},
      "radius"),
@@ -133,7 +133,8 @@ BAD = [
      "matching_method: 'greedy' is not provided"),
     ("operations/match-points", [1, 2, 3], "expected a JSON object"),
     ("operations/render", {"input": {}}, "not provided by swarmshape"),
-    ("operations/plan-smart-rth", {"version": 1}, "not provided by swarmshape"),
+    ("operations/plan-smart-rth", {"version": 1}, "source: Field required"),
+    ("operations/no-such-thing", {"version": 1}, "not provided by swarmshape"),
 ]
 
 

@@ -10,7 +10,8 @@ __all__ = ["add_parsers", "run_serve", "run_plan_transition"]
 
 
 def add_parsers(sub) -> None:
-    serve = sub.add_parser("serve", help="serve match-points / plan-transition to Skybrush Studio for Blender")
+    serve = sub.add_parser("serve", help="the planning server for Skybrush Studio for Blender (match-points, plan-transition, "
+                                          "plan-takeoff, decompose, plan-landing, plan-smart-rth)")
     serve.add_argument("--host", default="127.0.0.1", help="address to bind (default loopback only)")
     serve.add_argument("--port", type=int, default=8000)
     plan = sub.add_parser("plan-transition", help="plan a collision-safe transition between two CSV point sets")
@@ -31,7 +32,8 @@ def run_serve(args) -> int:
         return 2
     from swarmshape.serve import run_server
 
-    print(f"swarmshape serve: http://{args.host}:{args.port}/ (Skybrush Studio: set the server URL to this)")
+    print(f"swarmshape serve: http://{args.host}:{args.port}/api/v1 (Skybrush Studio: set the server URL to this; "
+          "the planners load first)")
     try:
         run_server(args.host, args.port)
     except KeyboardInterrupt:

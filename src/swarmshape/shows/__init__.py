@@ -9,6 +9,10 @@ from swarmshape.shows.crazyflie_check import CRAZYFLIE_LIMITS, CrazyflieLimits, 
 from swarmshape.shows.crazyswarm2 import CrazyflieLimitError, Crazyswarm2Report, export_crazyswarm2
 from swarmshape.shows.planning import (MATCHING_METHODS, TRANSITION_METHODS, MatchResult, TransitionPlan,
                                        match_points, plan_transition, transition_clearance)
+from swarmshape.shows.takeoff import DECOMPOSE_METHODS, Decomposition, TakeoffPlan, decompose_points, plan_takeoff
+from swarmshape.shows.landing import LandingPlan, plan_landing
+from swarmshape.shows.return_home import RTH_MODELS, SmartRTHPlan, plan_smart_rth, timeline_clearance
+from swarmshape.shows.point_pairs import check_distinct, close_pairs
 from swarmshape.shows.skybrush import (SKYBRUSH_HEADER, SkybrushFormatError, export_skybrush, read_skybrush,
                                        skybrush_keyframe, write_points_csv)
 
@@ -18,3 +22,6 @@ __all__ = ["CRAZYFLIE_MAX_PIECES", "CRAZYFLIE_HEADER", "Poly7Fit", "Poly7Table",
            "TRANSITION_METHODS", "MatchResult", "TransitionPlan", "match_points", "plan_transition",
            "transition_clearance", "SKYBRUSH_HEADER", "SkybrushFormatError", "export_skybrush", "read_skybrush",
            "skybrush_keyframe", "write_points_csv"]
+__all__ += ["DECOMPOSE_METHODS", "Decomposition", "TakeoffPlan", "decompose_points", "plan_takeoff", "LandingPlan",
+            "plan_landing", "RTH_MODELS", "SmartRTHPlan", "plan_smart_rth", "timeline_clearance", "check_distinct",
+            "close_pairs"]

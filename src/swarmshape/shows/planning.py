@@ -13,6 +13,7 @@ peak horizontal speed ``1.5 |Δxy| / T``, peak vertical speed ``1.5 |Δz| / T`` 
 ``max_velocity_z_up`` when given), peak acceleration ``6 |Δ| / T²``. Drones are not staggered:
 a stagger breaks the common profile that the proof needs, so it is left out.
 
+A point given twice in the source or the target is refused (``ValueError`` naming both indices).
 Both follow Skybrush Studio's wire conventions: ``mapping[j]`` is the index of the source point
 that target ``j`` is matched to, or ``None`` for a target left empty (more targets than sources);
 a source without a target (more sources than targets) stays where it is, and counts in the
@@ -28,6 +29,7 @@ import numpy as np
 from numba import njit, prange
 
 from swarmshape.assignment import assign, validate_points, verify_points
+from swarmshape.shows.point_pairs import check_distinct
 
 __all__ = ["MatchResult", "TransitionPlan", "match_points", "plan_transition", "transition_clearance",
            "MATCHING_METHODS", "TRANSITION_METHODS"]
@@ -108,6 +110,8 @@ def transition_clearance(start, goal) -> float:
 def _match(source, target):
     source = validate_points(source, "source", "point")
     target = validate_points(target, "target", "point")
+    check_distinct(source, "source")  # two drones in one place: the clearance would be 0 without a word
+    check_distinct(target, "target")
     result = assign(source, target, objective="sum_squared")
     goal = source.copy()
     has = result.slot_of >= 0
