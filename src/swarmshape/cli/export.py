@@ -1,5 +1,5 @@
-"""``swarmshape export RUN_DIR --format skybrush|crazyswarm2|csv|parquet --out PATH`` and
-``swarmshape import-skybrush SHOW --out slots.csv``."""
+"""``swarmshape export RUN_DIR --format skyc|skybrush|crazyswarm2|csv|parquet --out PATH`` and
+``swarmshape import-skybrush SHOW --out slots.csv`` (SHOW: a .skyc or a zipped Skybrush CSV)."""
 
 from __future__ import annotations
 
@@ -16,18 +16,22 @@ __all__ = ["add_parsers", "run_export", "run_import"]
 
 def add_parsers(sub) -> None:
     export = sub.add_parser(
-        "export", help="a run as Skybrush CSV, Crazyswarm2 polynomials, a CSV or a Parquet table",
+        "export", help="a run as a Skybrush .skyc or CSV, Crazyswarm2 polynomials, a CSV or a Parquet table",
         description="Exit status: 0 written; 1 crazyswarm2: the scaled show breaks the Crazyflie's limits "
                     "(one line per kind of limit, naming drones, time and value; nothing written; --force writes "
                     "it anyway); 2 a bad argument or an unreadable run.")
     export.add_argument("run_dir", type=Path)
-    export.add_argument("--format", required=True, choices=("skybrush", "crazyswarm2", "csv", "parquet"))
+    export.add_argument("--format", required=True, choices=("skyc", "skybrush", "crazyswarm2", "csv", "parquet"))
     export.add_argument("--out", type=Path, required=True,
-                        help="skybrush: a .zip (or a folder); crazyswarm2: a folder; csv / parquet: a file")
+                        help="skyc: a .skyc file; skybrush: a .zip (or a folder); crazyswarm2: a folder; "
+                             "csv / parquet: a file")
     export.add_argument("--scale", type=float, default=1.0, help="crazyswarm2: shrink the run by this factor (e.g. 0.01)")
     export.add_argument("--origin", default="0,0,0", help="crazyswarm2: where the run's floor centre goes, m: X,Y,Z")
     export.add_argument("--max-deviation", type=float, default=0.05,
-                        help="crazyswarm2: largest distance of the polynomials from the (scaled) path, m")
+                        help="skyc, crazyswarm2: largest distance of the Bézier curves / polynomials from the "
+                             "(scaled) recorded path, m (default 0.05)")
+    export.add_argument("--no-lights", action="store_true",
+                        help="skyc: no light programs (default: the role colours, leader orange, followers white)")
     limits = CRAZYFLIE_DEFAULTS
     export.add_argument("--ellipsoid", default=None, metavar="X,Y,Z",
                         help="crazyswarm2: radii of each drone's collision ellipsoid, m (default: the firmware's "
@@ -41,7 +45,7 @@ def add_parsers(sub) -> None:
     export.add_argument("--force", action="store_true",
                         help="crazyswarm2: write the show even when it breaks those limits (they are still reported)")
     imported = sub.add_parser("import-skybrush", help="a Skybrush show's positions at one moment as formation slots (CSV)")
-    imported.add_argument("show", type=Path, help="a .zip of Skybrush CSVs, or a folder of them")
+    imported.add_argument("show", type=Path, help="a Skybrush .skyc, a .zip of Skybrush CSVs, or a folder of them")
     imported.add_argument("--out", type=Path, required=True, help="x,y,z CSV for a shape = \"csv\" formation")
     imported.add_argument("--at", type=float, default=None, help="time in the show, s (default: each drone's first row)")
     imported.add_argument("--centre", action="store_true", help="move the points' centroid to the origin")
@@ -99,7 +103,15 @@ def run_export(args) -> int:
         run = load_run(args.run_dir)
     except RunReadError as error:
         return _fail("export", str(error))
-    if args.format == "skybrush":
+    if args.format == "skyc":
+        from swarmshape.shows import export_skyc
+
+        try:
+            report = export_skyc(run, args.out, max_deviation_m=args.max_deviation, lights=not args.no_lights)
+        except ValueError as error:
+            return _fail("export", str(error).replace("max_deviation_m:", "--max-deviation:"))
+        print(report.line())
+    elif args.format == "skybrush":
         from swarmshape.shows import export_skybrush
 
         path = export_skybrush(run, args.out)
@@ -135,11 +147,11 @@ def _crazyswarm2(run, args, origin, limits) -> int:
 
 
 def run_import(args) -> int:
-    from swarmshape.shows import SkybrushFormatError, skybrush_keyframe, write_points_csv
+    from swarmshape.shows import ShowFormatError, show_keyframe, write_points_csv
 
     try:
-        points = skybrush_keyframe(args.show, args.at)
-    except SkybrushFormatError as error:
+        points = show_keyframe(args.show, args.at)
+    except ShowFormatError as error:
         return _fail("import-skybrush", str(error))
     if args.centre:
         points = points - points.mean(axis=0)

@@ -10,7 +10,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from swarmshape.cli import check, export, run, serve, sweep, view
+from swarmshape.cli import check, export, run, serve, show, sweep, view
 
 __all__ = ["main"]
 
@@ -18,7 +18,7 @@ __all__ = ["main"]
 def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="swarmshape", description="Drone-swarm formation control (Kuhn–Munkres slots).")
     sub = parser.add_subparsers(dest="command", required=True)
-    for module in (run, check, view, sweep, serve, export):
+    for module in (run, check, view, sweep, serve, export, show):
         module.add_parsers(sub)
     return parser
 

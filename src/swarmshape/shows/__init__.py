@@ -15,6 +15,12 @@ from swarmshape.shows.return_home import RTH_MODELS, SmartRTHPlan, plan_smart_rt
 from swarmshape.shows.point_pairs import check_distinct, close_pairs
 from swarmshape.shows.skybrush import (SKYBRUSH_HEADER, SkybrushFormatError, export_skybrush, read_skybrush,
                                        skybrush_keyframe, write_points_csv)
+from swarmshape.shows.keyframes import Show, ShowFormatError, make_show, show_from_frames
+from swarmshape.shows.show_check import STUDIO_LIMITS, ShowCheck, ShowLimits, Violation, check_show, sampled_misses
+from swarmshape.shows.show_files import load_show, show_from_run, show_keyframe
+from swarmshape.shows.skyc import SkycReport, export_skyc, write_skyc
+from swarmshape.shows.skyc_text import skyc_bytes
+from swarmshape.shows.skyc_read import decode_light_program, read_skyc, show_from_spec
 
 __all__ = ["CRAZYFLIE_MAX_PIECES", "CRAZYFLIE_HEADER", "Poly7Fit", "Poly7Table", "evaluate", "fit_poly7",
            "room_transform", "run_bounding_box", "CRAZYFLIE_LIMITS", "CrazyflieLimitError", "CrazyflieLimits",
@@ -22,6 +28,9 @@ __all__ = ["CRAZYFLIE_MAX_PIECES", "CRAZYFLIE_HEADER", "Poly7Fit", "Poly7Table",
            "TRANSITION_METHODS", "MatchResult", "TransitionPlan", "match_points", "plan_transition",
            "transition_clearance", "SKYBRUSH_HEADER", "SkybrushFormatError", "export_skybrush", "read_skybrush",
            "skybrush_keyframe", "write_points_csv"]
+__all__ += ["Show", "ShowFormatError", "make_show", "show_from_frames", "STUDIO_LIMITS", "ShowCheck", "ShowLimits",
+            "Violation", "check_show", "sampled_misses", "load_show", "show_from_run", "show_keyframe", "SkycReport",
+            "export_skyc", "write_skyc", "skyc_bytes", "decode_light_program", "read_skyc", "show_from_spec"]
 __all__ += ["DECOMPOSE_METHODS", "Decomposition", "TakeoffPlan", "decompose_points", "plan_takeoff", "LandingPlan",
             "plan_landing", "RTH_MODELS", "SmartRTHPlan", "plan_smart_rth", "timeline_clearance", "check_distinct",
             "close_pairs"]

@@ -16,6 +16,7 @@
 from __future__ import annotations
 
 import io
+import warnings
 import zipfile
 from pathlib import Path
 
@@ -23,6 +24,7 @@ import numpy as np
 
 from swarmshape.io import write_atomic
 from swarmshape.io import RunFiles
+from swarmshape.shows.keyframes import ShowFormatError, drone_names
 
 __all__ = ["SKYBRUSH_HEADER", "export_skybrush", "read_skybrush", "skybrush_keyframe", "SkybrushFormatError",
            "write_points_csv"]
@@ -31,19 +33,14 @@ SKYBRUSH_HEADER = "Time_msec,X,Y,Z,R,G,B"
 ROLE_COLOURS = {"leader": (255, 140, 0), "follower": (255, 255, 255)}
 
 
-class SkybrushFormatError(ValueError):
-    """A Skybrush CSV that cannot be read (one line naming the file, row and problem)."""
-
-
-def _drone_names(n: int) -> list[str]:
-    width = max(3, len(str(n - 1)))
-    return [f"drone_{i:0{width}d}" for i in range(n)]
+class SkybrushFormatError(ShowFormatError):
+    """A Skybrush show (CSV or ``.skyc``) that cannot be read (one line naming the file, row and problem)."""
 
 
 def skybrush_tables(run: RunFiles) -> dict[str, str]:
     """Per drone name, its CSV text: every recorded frame while it flies (a lost drone's file
     ends at its loss), the leader orange and followers white."""
-    names = _drone_names(run.n_drones)
+    names = drone_names(run.n_drones)
     times_ms = np.round(np.asarray(run.time) * 1000).astype(np.int64)
     alive = np.asarray(run.alive)
     leader = np.asarray(run.leader_id)
@@ -77,7 +74,41 @@ def export_skybrush(run: RunFiles, path) -> Path:
     return path
 
 
+def _parse_fast(text: str):
+    """The rows of a well-formed CSV at numpy speed, or None (then :func:`_parse` reads it row by row and
+    names the row that is wrong)."""
+    body = text.strip()
+    if body[:9].lower() == "time_msec":
+        body = body.split("\n", 1)[1].strip() if "\n" in body else ""
+    body = body.replace("\r\n", "\n")
+    if not body:
+        return None
+    columns = body.split("\n", 1)[0].count(",") + 1
+    if columns not in (4, 7):
+        return None
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", DeprecationWarning)
+        try:
+            values = np.fromstring(body.replace("\n", ","), sep=",")
+        except (ValueError, DeprecationWarning):
+            return None
+    rows = body.count("\n") + 1
+    if values.size != rows * columns or not np.isfinite(values).all():
+        return None
+    table = values.reshape(rows, columns)
+    times = table[:, 0] / 1000.0
+    if rows > 1 and (np.diff(times) <= 0).any():
+        return None
+    colours = table[:, 4:7] if columns == 7 else np.full((rows, 3), 255.0)
+    if (colours != np.round(colours)).any():
+        return None
+    return times, table[:, 1:4].copy(), colours.astype(int)
+
+
 def _parse(name: str, text: str):
+    fast = _parse_fast(text)
+    if fast is not None:
+        return fast
     times, points, colours = [], [], []
     for number, line in enumerate(text.splitlines(), start=1):
         row = [cell.strip() for cell in line.split(",")]
@@ -91,6 +122,11 @@ def _parse(name: str, text: str):
             colours.append([int(v) for v in row[4:7]] if len(row) > 4 else [255, 255, 255])
             if len(points[-1]) != 3 or len(colours[-1]) != 3:
                 raise ValueError("expected time, x, y, z and optionally R, G, B")
+            if not np.isfinite([times[-1], *points[-1]]).all():
+                raise ValueError("time and position must be finite numbers")
+            if len(times) > 1 and times[-1] <= times[-2]:
+                raise ValueError(f"time {'goes back' if times[-1] < times[-2] else 'stands still'} "
+                                 f"({times[-2] * 1000:g} ms -> {times[-1] * 1000:g} ms)")
         except (ValueError, IndexError) as error:
             raise SkybrushFormatError(f"{name}: row {number}: {line.strip()!r}: {error}") from None
     if not times:
