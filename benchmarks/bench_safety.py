@@ -1,6 +1,6 @@
 """Collision-safe transitions: close pairs in the default mode vs the safe (CAPT) mode.
 
-Run:  python benchmarks/bench_safety.py [--cases 1000] [--seed 0] [--jobs 2]
+Run:  python benchmarks/bench_safety.py [--cases 1000] [--spare-cases 200] [--seed 0] [--jobs 2]
 
 Each case: N followers (20..200) in a random start formation, switched at t = 1 s to a random
 target formation; both formations trail the leader (lines, grid) or surround it (circle, sphere)
@@ -12,12 +12,20 @@ per leg, with a lift or expand-and-lift detour where a straight path would pass 
 where no plan meets the proof's conditions is the reactive separation layer switched on). Counted: cases with a pair closer than the safety
 distance, distinct close pairs, and the cost of safety: makespan (time until every follower is
 within tolerance) and total path length, safe / default.
+
+Spare drones (``--spare-cases``): N followers (20..120) on a random formation of N slots, switched
+at t = 1 s to one of M < N slots (1..N/4 spares), both given as CSV files of the templates' slots
+(so the spares park above the formation); safe mode only, with the scenario's default objective
+(total distance) or squared distance, slots kept ``on_change`` or ``every_step``. The bar: zero
+close pairs in every case (before the fix, the keeping after each transition swapped parked
+spares lined up along the heading, which tie in total distance against the look-ahead slots).
 """
 
 from __future__ import annotations
 
 import argparse
 import math
+import tempfile
 import time
 from collections import Counter
 from concurrent.futures import ProcessPoolExecutor
@@ -26,7 +34,7 @@ import numpy as np
 from scipy.spatial.distance import pdist
 
 from swarmshape.model.formations import circle_formation, grid_formation, lines_formation, sphere_formation
-from swarmshape.model import scenario_from_dict
+from swarmshape.model import FormationConfig, make_formation, scenario_from_dict
 from swarmshape.sim.loop import simulate
 
 SAFETY_M = 5.0
@@ -93,20 +101,79 @@ def run_case(case):
     return n, out
 
 
+def draw_spare_case(rng):
+    n = int(rng.integers(20, 121))
+    m = n - int(rng.integers(1, max(2, n // 4 + 1)))
+    return (n, m, random_formation(n, rng), random_formation(m, rng), str(rng.choice(["sum", "sum_squared"])),
+            str(rng.choice(["on_change", "every_step"])))
+
+
+def run_spare_case(case):
+    """One safe-mode run of N followers switched to M < N slots, both formations as CSV files."""
+    n, m, start, target, objective, policy, seed = case
+    with tempfile.TemporaryDirectory() as folder:
+        formations = {}
+        for name, count, config in (("start", n, start), ("target", m, target)):
+            offsets = make_formation(FormationConfig(**config), count, name).offsets
+            path = f"{folder}/{name}.csv"
+            np.savetxt(path, offsets, delimiter=",", header="x,y,z", comments="", fmt="%.6f")
+            formations[name] = {"shape": "csv", "path": path}
+        s = scenario(n, start, target, "safe", seed).model_dump()
+        s["assignment"].update(objective=objective, policy=policy)
+        s.update(duration_s=30.0, formations=formations)
+        summary = simulate(scenario_from_dict(s)).summary()
+    switch = [t for t in summary["transitions"] if t["at_s"] == 1.0]
+    outside = [(t["at_s"], t["min_start_gap_m"], t["min_goal_gap_m"], t["min_leader_clearance_m"])
+               for t in summary["transitions"] if not t["capt_precondition"]]
+    return (n, m, objective, policy, summary["close_pairs"], summary["min_separation_m"], not outside,
+            switch[0]["route"] if switch else None, (start["shape"], target["shape"]), outside)
+
+
+def report_spares(rows):
+    pairs = np.array([r[4] for r in rows])
+    closest = np.array([r[5] for r in rows])
+    print(f"spares: {len(rows)} cases (N = {min(r[0] for r in rows)}-{max(r[0] for r in rows)} followers, "
+          f"{min(r[0] - r[1] for r in rows)}-{max(r[0] - r[1] for r in rows)} spares), safe mode: cases with a pair "
+          f"< {SAFETY_M:g} m: {np.count_nonzero(pairs)}/{len(rows)}, close pairs in all {pairs.sum()}, closest "
+          f"approach {closest.min():.2f} m")
+    for objective in ("sum", "sum_squared"):
+        for policy in ("on_change", "every_step"):
+            chosen = [r for r in rows if r[2] == objective and r[3] == policy]
+            if chosen:
+                print(f"  {objective:<11} {policy:<10} {len(chosen):>4} cases, close pairs {sum(r[4] for r in chosen)}, "
+                      f"closest {min(r[5] for r in chosen):.2f} m")
+    routes = Counter(r[7] for r in rows)
+    print("  routes of the switch: " + ", ".join(f"{k} {v}" for k, v in sorted(routes.items())) +
+          f"; every plan met the proof's conditions in {sum(r[6] for r in rows)}/{len(rows)} cases")
+    for r in rows:
+        for at, start_gap, goal_gap, clearance in r[9]:
+            print(f"  outside the proof: N = {r[0]}, M = {r[1]}, {r[8][0]} -> {r[8][1]}, plan at {at:g} s: gaps "
+                  f"{start_gap:.3f} m (start), {goal_gap:.3f} m (goal) of {NEED_M:.3f} m, leader clearance "
+                  f"{clearance:.2f} m; close pairs {r[4]}")
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--cases", type=int, default=1000)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--spare-cases", type=int, default=200, help="cases with spare drones (N > M, CSV)")
     parser.add_argument("--jobs", type=int, default=2, help="worker processes (the cases are independent)")
     args = parser.parse_args(argv)
     rng = np.random.default_rng(args.seed)
     cases = [(*draw_case(rng), args.seed + k) for k in range(args.cases)]  # drawn in order: same cases for any --jobs
+    spare_rng = np.random.default_rng([args.seed, 1])
+    spare_cases = [(*draw_spare_case(spare_rng), args.seed + k) for k in range(args.spare_cases)]
     rows, start = [], time.perf_counter()
     with ProcessPoolExecutor(args.jobs) as pool:
         for row in pool.map(run_case, cases, chunksize=4):
             rows.append(row)
             if len(rows) % 50 == 0:
                 print(f"  {len(rows)} cases, {time.perf_counter() - start:.0f} s", flush=True)
+        spare_rows = list(pool.map(run_spare_case, spare_cases, chunksize=4))
+    if spare_rows:
+        report_spares(spare_rows)
+    if not rows:
+        return
     for mode in ("direct", "safe"):
         pairs = np.array([r[1][mode][0] for r in rows])
         closest = np.array([r[1][mode][1] for r in rows])

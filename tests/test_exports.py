@@ -119,6 +119,46 @@ def _read_fit(path):
     return Poly7Fit(rows[:, 0], rows[:, 1:25].reshape(-1, 3, 8), 0.0)
 
 
+def _written_peaks(files, points=4001):
+    """``M[k]``: the largest norm of the k-th derivative (k = 0..7) of the written polynomials (every
+    piece of every file, evaluated densely with numpy's own polynomial code), and the largest tilt
+    (deg) of their acceleration from vertical."""
+    from numpy.polynomial import polynomial
+
+    peaks, tilt = np.zeros(8), 0.0
+    for path in files:
+        for row in np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2):
+            tau = np.linspace(0.0, row[0], points)
+            axes = row[1:25].reshape(3, 8)
+            for k in range(8):
+                values = np.stack([polynomial.polyval(tau, polynomial.polyder(c, k)) for c in axes], axis=1)
+                peaks[k] = max(peaks[k], float(np.linalg.norm(values, axis=1).max()))
+                if k == 2:
+                    tilt = max(tilt, float(np.degrees(np.arctan2(np.hypot(values[:, 0], values[:, 1]),
+                                                                 values[:, 2] + GRAVITY_MPS2)).max()))
+    return peaks, tilt
+
+
+def _assert_certified(check, files, sample_spacing_s):
+    """What the export guarantees of its check: each figure bounds the written polynomials' own
+    peak from above (never under-reports), and by no more than the chord bound over its grid
+    (``GRID_PER_SAMPLE`` points per recorded interval, step h): ``M1 + M3 h²/8 + M5 h⁴/64 + M7 h⁶/512``
+    for speed, ``M2 + M4 h²/8 + M6 h⁴/64`` for acceleration, the tilt within
+    ``asin((M4 + M6 h²/8) h²/8 / (g - M2))``."""
+    from swarmshape.shows.crazyswarm2 import GRID_PER_SAMPLE
+
+    peaks, tilt = _written_peaks(files)
+    h2 = (sample_spacing_s / GRID_PER_SAMPLE) ** 2 / 8
+    speed_slack = (peaks[3] + (peaks[5] + peaks[7] * h2) * h2) * h2
+    accel_slack = (peaks[4] + peaks[6] * h2) * h2
+    tilt_slack = np.degrees(np.arcsin(accel_slack / (GRAVITY_MPS2 - peaks[2])))
+    close = 1e-9  # the dense grid's and the check's grid's own rounding
+    assert peaks[1] * (1 - close) <= check.speed.value <= (peaks[1] + speed_slack) * (1 + close)
+    assert peaks[2] * (1 - close) <= check.acceleration.value <= (peaks[2] + accel_slack) * (1 + close)
+    assert tilt * (1 - close) <= check.tilt.value <= (tilt + tilt_slack) * (1 + close)
+    return peaks, tilt
+
+
 def test_crazyswarm2_export_scales_into_a_room(run_dir, tmp_path):
     out = tmp_path / "cf"
     assert main(["export", str(run_dir), "--format", "crazyswarm2", "--out", str(out), "--scale", "0.002",
@@ -179,7 +219,6 @@ def test_crazyswarm2_library_gives_the_cli_report_and_the_closest_approach_of_th
     assert closest.required_m == pytest.approx(0.6)
     assert abs(closest.distance_m - 0.001 * run.summary["min_separation_m"]) <= 2 * report.max_deviation_m
     assert abs(closest.time_s - run.summary["min_separation_at_s"]) <= 0.05
-    assert check.speed.value == pytest.approx(0.001 * np.linalg.norm(np.asarray(run.velocity), axis=2).max(), rel=0.02)
     capsys.readouterr()
     assert main(["export", str(run_dir), "--format", "crazyswarm2", "--out", str(tmp_path / "lib"), "--scale", "0.001",
                  "--origin", "0,0,0.5"]) == 1
@@ -187,6 +226,9 @@ def test_crazyswarm2_library_gives_the_cli_report_and_the_closest_approach_of_th
         [v.describe() for v in check.violations] + report.lines()[1:])  # the refusal, as the library has it
     forced = export_crazyswarm2(run, tmp_path / "lib", scale=0.001, origin=(0, 0, 0.5), force=True)
     assert forced.written and forced.check == check and len(list((tmp_path / "lib").glob("cf_*.csv"))) == 20
+    peaks, _ = _assert_certified(check, sorted((tmp_path / "lib").glob("cf_*.csv")), float(np.diff(run.time).min()))
+    # the polynomials' fastest point is the run's, scaled (the fit follows its samples to 0.07 mm here)
+    assert peaks[1] == pytest.approx(0.001 * np.linalg.norm(np.asarray(run.velocity), axis=2).max(), rel=1e-4)
     assert main(["export", str(run_dir), "--format", "crazyswarm2", "--out", str(tmp_path / "cli"), "--scale", "0.001",
                  "--origin", "0,0,0.5", "--force"]) == 0
     printed = capsys.readouterr().out.splitlines()
@@ -231,10 +273,14 @@ def test_crazyswarm2_writes_a_slow_well_spaced_show_and_reports_its_margins(tmp_
                                 max_deviation_m=0.01)
     check = report.check
     assert check.flyable and report.lines()[2] in printed
-    assert check.closest.distance_m == pytest.approx(1.0, abs=0.02) and check.closest.required_m == pytest.approx(0.6)
-    assert check.speed.value == pytest.approx(0.4, rel=0.01)
-    assert check.acceleration.value == pytest.approx(0.16, rel=0.05)
-    assert check.tilt.value == pytest.approx(np.degrees(np.arctan(0.16 / 9.81)), rel=0.05)
+    assert report.max_deviation_m <= 0.01
+    # the grid keeps its shape: 1 m apart (4 m at 1:4) to within the deviation of both drones
+    assert check.closest.distance_m == pytest.approx(1.0, abs=2 * 0.01) and check.closest.required_m == pytest.approx(0.6)
+    peaks, tilt = _assert_certified(check, sorted((tmp_path / "again").glob("cf_*.csv")), 0.1)
+    # and the circle flown is the run's, scaled: 1 m round at 0.4 rad/s -> 0.4 m/s, 0.16 m/s², atan(0.16 / g)
+    # (the fit follows it to 1e-7 m; its derivatives to 1e-4)
+    assert peaks[1] == pytest.approx(0.4, rel=1e-4) and peaks[2] == pytest.approx(0.16, rel=1e-4)
+    assert tilt == pytest.approx(np.degrees(np.arctan(0.16 / GRAVITY_MPS2)), rel=1e-4)
     assert main(arguments + ["--max-speed", "0.3", "--ellipsoid", "0.6,0.6,1"]) == 1  # the same show, stricter
     lines = [line.strip() for line in capsys.readouterr().err.splitlines()]
     assert any(line.startswith("collision: 12 pairs of drones;") and "need 1.2 m" in line for line in lines)

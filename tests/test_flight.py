@@ -136,12 +136,40 @@ def test_thrust_attitude_and_rotor_speeds():
     # flying north (yaw 90 deg) and accelerating north is also pure pitch
     _, roll_n, pitch_n = attitude_from_thrust(np.array([[0, 1.0, 1.0]]), np.pi / 2)
     assert pitch_n[0] == pytest.approx(np.pi / 4) and roll_n[0] == pytest.approx(0, abs=1e-12)
-    params = QuadrotorParams()
-    omega, saturated = rotor_speeds(thrust, params)
-    np.testing.assert_allclose(params.thrust_coefficient * (omega ** 2).sum(axis=1), thrust)
-    assert not saturated.any()
-    _, saturated = rotor_speeds(np.array([1e6]), params)
-    assert saturated.all()
+    # accelerating east while heading north is pure roll to the right: body z turned towards -y (left is +y)
+    _, roll_e, pitch_e = attitude_from_thrust(np.array([[1.0, 0, 1.0]]), np.pi / 2)
+    assert roll_e[0] == pytest.approx(np.pi / 4) and pitch_e[0] == pytest.approx(0, abs=1e-12)
+
+
+def _hover_omega(accel, mass_kg, params):
+    """rad/s: each of the four rotors for the specific force a + g ẑ with no torque, in closed form:
+    4 k_f ω² = m |a + g ẑ|."""
+    specific = np.asarray(accel, float) + [0.0, 0.0, GRAVITY_MPS2]
+    return np.sqrt(mass_kg * np.linalg.norm(specific, axis=-1) / (4 * params.thrust_coefficient))
+
+
+def test_rotor_speeds_tilt_and_saturation_in_closed_form():
+    """Hover, climbing, sinking, sideways, and a command no rotor can give: every rotor at
+    sqrt(m |a + g| / (4 k_f)), the tilt the angle of a + g ẑ from vertical, saturated past ω_max."""
+    from swarmshape.sim import actuator_commands
+
+    params, mass = QuadrotorParams(), 2.0
+    accel = np.array([[0, 0, 0.0], [0, 0, 6.0], [0, 0, -6.0], [GRAVITY_MPS2, 0, 0], [3.0, -4.0, 2.0], [0, 0, 1000.0]])
+    omega, saturated, tilt = actuator_commands(accel, mass, 0.3, params)
+    expected = _hover_omega(accel, mass, params)
+    assert expected[0] == pytest.approx(np.sqrt(2.0 * 9.80665 / 8e-4))  # hover: 156.6 rad/s
+    np.testing.assert_allclose(omega[:5], np.repeat(expected[:5, None], 4, axis=1), rtol=1e-12)
+    assert expected[5] > params.max_rotor_speed_radps  # 1,000 m/s² up: 1,589 rad/s of 1,500
+    assert saturated.tolist() == [False] * 5 + [True] and (omega[5] == params.max_rotor_speed_radps).all()
+    specific = accel + [0.0, 0.0, GRAVITY_MPS2]
+    angle = np.arctan2(np.hypot(specific[:, 0], specific[:, 1]), specific[:, 2])
+    np.testing.assert_allclose(tilt, angle, atol=1e-12)
+    assert tilt[3] == pytest.approx(np.pi / 4) and tilt[4] == pytest.approx(np.arctan2(5.0, 2.0 + GRAVITY_MPS2))
+    # a torque speeds up the rotors that give it: roll left raises the left rotors (0, 1), by the mixer's arm
+    omega_roll, _ = rotor_speeds(np.array([mass * GRAVITY_MPS2]), params, np.array([[0.1, 0.0, 0.0]]))
+    arm = params.arm_length_m / np.sqrt(2)
+    left = np.sqrt(mass * GRAVITY_MPS2 / (4 * params.thrust_coefficient) + 0.1 / (4 * params.thrust_coefficient * arm))
+    np.testing.assert_allclose(omega_roll[0, :2], left, rtol=1e-12)
 
 
 @pytest.mark.parametrize("call,message", [
@@ -160,38 +188,47 @@ def test_non_finite_or_bad_state_names_the_drone(call, message):
 
 
 def test_every_run_drives_the_actuator_chain(tmp_path, capsys):
+    """Every frame's fastest rotor, the run's fastest rotor and largest tilt, and its saturated
+    drone-steps, against the closed forms from the recorded accelerations (every control step is
+    recorded here: record_period_s = control_period_s)."""
     import json
 
-    from swarmshape.sim.actuators import QuadrotorParams
     from swarmshape.cli import main
     from swarmshape.model import resolve_scenario
     from swarmshape.sim.loop import simulate
 
-    short = ["duration_s=2.0", "swarm.n_drones=12"]
+    short = ["duration_s=2.0", "swarm.n_drones=12", "record_period_s=0.05"]
     result = simulate(resolve_scenario("exp1", short))
-    params = QuadrotorParams()
-    for frame in (0, 7, result.time.size - 1):
-        force = result.accel_achieved[frame] * 5.0 + [0.0, 0.0, 5.0 * GRAVITY_MPS2]  # m (a + g) of what flew
-        thrust, _, _ = attitude_from_thrust(force, 0.0)
-        omega, _ = rotor_speeds(thrust, params)
-        np.testing.assert_allclose(result.rotor_speed_max[frame, 1:], omega.max(axis=1)[1:], rtol=1e-12)
-        assert np.isnan(result.rotor_speed_max[frame, 0])  # the plan's leader flies its plan: no vehicle figures
+    params, mass = QuadrotorParams(), 5.0
+    achieved, command = np.asarray(result.accel_achieved)[:, 1:], np.asarray(result.accel)[:, 1:]
+    expected = _hover_omega(achieved, mass, params)  # the point mass holds attitude: no torque, four equal rotors
+    np.testing.assert_allclose(result.rotor_speed_max[:, 1:], expected, rtol=1e-12)
+    assert np.isnan(result.rotor_speed_max[:, 0]).all()  # the plan's leader flies its plan: no vehicle figures
     actuators = result.summary()["actuators"]
-    assert actuators["max_rotor_speed_radps"] >= np.nanmax(result.rotor_speed_max) > 0
-    assert actuators["saturated_fraction"] == 0.0 and actuators["drone_steps"] == 11 * 41
-    # the tilt of m (a + g) from vertical, seen at the recorded frames, is a lower bound of the run's maximum
-    force = result.accel_achieved * 5.0 + [0.0, 0.0, 5.0 * GRAVITY_MPS2]
-    tilt = np.degrees(np.arccos(force[..., 2] / np.linalg.norm(force, axis=2)))
-    assert tilt.max() - 1e-9 <= actuators["max_tilt_deg"] <= result.scenario.vehicle.max_tilt_deg + 1e-9
-    # a weaker rotor saturates under the paper's unconstrained vehicle (with the thrust cone the laws never ask
-    # for more than the rotors give: test_thrust_cone.py): reported in summary.json and by `swarmshape check`
+    assert actuators["drone_steps"] == 11 * 41 == expected.size
+    assert actuators["max_rotor_speed_radps"] == pytest.approx(expected.max(), rel=1e-12)
+    specific = achieved + [0.0, 0.0, GRAVITY_MPS2]
+    tilt = np.degrees(np.arctan2(np.hypot(specific[..., 0], specific[..., 1]), specific[..., 2]))
+    assert actuators["max_tilt_deg"] == pytest.approx(tilt.max(), abs=1e-9)
+    assert 30.0 < tilt.max() <= result.scenario.vehicle.max_tilt_deg + 1e-9  # the V's turns tilt it up to the cone
+    # saturated: a command asking more than all four rotors at ω_max give (|a + g| > 4 k_f ω_max² / m)
+    f_max = 4 * params.thrust_coefficient * params.max_rotor_speed_radps ** 2 / mass
+    asked = np.linalg.norm(command + [0.0, 0.0, GRAVITY_MPS2], axis=2)
+    assert actuators["saturated_drone_steps"] == int((asked > f_max).sum())
+    # a weaker rotor (700 rad/s: f_max = 78 m/s²) under the paper's unconstrained vehicle (up to 100 m/s²) must saturate
     out = tmp_path / "weak"
     main(["run", "exp1", "--quiet", "--no-figures", "--out", str(out), "--set", "vehicle.max_rotor_speed_radps=700.0",
           "--set", "dynamics.thrust_cone=false"] + [x for o in short for x in ("--set", o)])
     summary = json.loads((out / "summary.json").read_text())
-    assert 0 < summary["actuators"]["saturated_fraction"] <= 1
+    weak = np.load(out / "trajectories.npz")
+    wanted = _hover_omega(weak["accel_achieved_mps2"][:, 1:], mass, params)
+    over = wanted > 700.0
+    assert over.any() and summary["actuators"]["saturated_drone_steps"] == int(over.sum())
+    assert summary["actuators"]["saturated_fraction"] == pytest.approx(over.mean())
+    np.testing.assert_allclose(weak["rotor_speed_max_radps"][:, 1:], np.minimum(wanted, 700.0), rtol=1e-12)
     assert summary["actuators"]["max_rotor_speed_radps"] == 700.0
     capsys.readouterr()
     main(["check", str(out)])
     report = capsys.readouterr().out
-    assert "max rotor speed   700 rad/s of 700" in report and "saturated" in report and "max tilt" in report
+    assert "max rotor speed   700 rad/s of 700" in report
+    assert f"saturated         {100 * over.mean():.2f} % of drone-steps ({over.sum()} of {over.size})" in report

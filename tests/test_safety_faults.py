@@ -60,16 +60,20 @@ def test_monitor_kd_tree_path_agrees_with_all_pairs(monkeypatch):
     large = SafetyMonitor(n, SafetyLimits(4.0))
     large.update(0.0, position, np.zeros((n, 3)), np.zeros((n, 3)), active)
     large.report()  # closes the interval: the separation check runs
-    assert tree_calls == [n - 1]  # the k-d tree path ran, on the active drones only
+    # the k-d tree path ran on the flying drones for their pairs, then on the flying and the lost (3) apart
+    assert tree_calls == [n - 1, n - 1, 1]
     monkeypatch.setattr(safety, "PDIST_MAX_DRONES", 10 * n)  # same input through the all-pairs kernel
     small = SafetyMonitor(n, SafetyLimits(4.0))
     small.update(0.0, position, np.zeros((n, 3)), np.zeros((n, 3)), active)
     small.report()
-    assert tree_calls == [n - 1]
+    assert tree_calls == [n - 1, n - 1, 1]
     assert large.min_separation_m == pytest.approx(small.min_separation_m)
     assert large.closest_pair == small.closest_pair == (7, 8)
     assert set(large.pairs) == set(small.pairs) and len(large.pairs) >= 1
-    assert all(3 not in pair for pair in large.pairs)
+    assert all(3 not in pair for pair in large.pairs)  # the lost drone is checked apart, against flying ones
+    nearest = np.linalg.norm(np.delete(position, 3, axis=0) - position[3], axis=1).min()
+    assert large.falling["min_m"] == small.falling["min_m"] == pytest.approx(nearest)
+    assert 3 in large.falling["pair"] and large.falling["pair"] == small.falling["pair"]
     for key, record in large.pairs.items():
         assert record["min_distance_m"] == pytest.approx(small.pairs[key]["min_distance_m"])
 

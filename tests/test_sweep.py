@@ -146,7 +146,16 @@ def test_scheduler_in_separate_processes_survives_a_killed_worker(tmp_path):
         table = pq.read_table(out / "results.parquet")
         assert table.num_rows == 8 and sorted(table.column("seed").to_pylist()) == list(range(8))
         assert all(e is None for e in table.column("error").to_pylist())
-        assert "8 run now" in stdout or "already done" in stdout
+        # a fresh folder: all 8 were run by this sweep (the killed worker's task again elsewhere), none skipped
+        assert f"sweep: 8 run now, 0 already done, 0 failed (rows with an error) -> {out / 'results.parquet'}" in stdout
+        # and each row is the run itself: the same as running the same plan serially, here
+        serial = tmp_path / "serial"
+        execute_serial(SweepPlan("exp1", tuple(range(8)), (), ("swarm.n_drones=10", "duration_s=20.0")), serial)
+        rows, expected = _rows(out), _rows(serial)
+        assert rows.keys() == expected.keys() and len(rows) == 8
+        for run_id, row in rows.items():
+            assert _comparable(row) == _comparable(expected[run_id])
+            assert row["completed"] and json.loads(row["summary_json"])["duration_s"] == 20.0
     finally:
         for process in processes:
             try:

@@ -1,5 +1,6 @@
 """The 3-D viewer: its data encoding, and the page itself driven in a real Chromium."""
 
+import os
 import shutil
 
 import numpy as np
@@ -11,6 +12,16 @@ from swarmshape.viz.viewer import MISSING, decode_track, encode_track
 
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 BROWSER_ARGS = ["--no-sandbox", "--use-gl=swiftshader", "--enable-unsafe-swiftshader"]
+#: the page's tests must run: a missing browser fails instead of skipping (.ci/run sets it; so does CI=true)
+BROWSER_REQUIRED = os.environ.get("SWARMSHAPE_REQUIRE_BROWSER") == "1" or os.environ.get("CI", "").lower() in ("1", "true")
+
+
+def half_steps(positions, slots):
+    """(3,) m: the encoding's stated error per axis, half its quantisation step ``(high - low) / 65534``
+    over the bounding box of every finite position and slot, computed here from the run's arrays."""
+    points = np.concatenate([np.asarray(positions, float).reshape(-1, 3), np.asarray(slots, float).reshape(-1, 3)])
+    points = points[np.isfinite(points).all(axis=1)]
+    return np.maximum(points.max(axis=0) - points.min(axis=0), 1e-6) / 65534 / 2
 
 
 @pytest.mark.parametrize("seed", range(3))
@@ -51,8 +62,17 @@ def test_view_of_a_folder_without_a_run_is_a_one_line_error(tmp_path, capsys):
 @pytest.fixture(scope="module")
 def browser():
     if CHROMIUM is None:
-        pytest.skip("no Chromium on this machine (.ci/run installs Debian's chromium package)")
-    sync_api = pytest.importorskip("playwright.sync_api", reason="playwright is a test dependency: pip install -e '.[test]'")
+        message = "no Chromium on this machine (.ci/run installs Debian's chromium package)"
+        if BROWSER_REQUIRED:
+            pytest.fail(f"{message}, and SWARMSHAPE_REQUIRE_BROWSER=1 or CI asks for the viewer's tests", pytrace=False)
+        pytest.skip(message)
+    try:
+        from playwright import sync_api
+    except ImportError:
+        message = "playwright is a test dependency: pip install -e '.[test]'"
+        if BROWSER_REQUIRED:
+            pytest.fail(message, pytrace=False)
+        pytest.skip(message)
     with sync_api.sync_playwright() as playwright:
         instance = playwright.chromium.launch(executable_path=CHROMIUM, args=BROWSER_ARGS)
         yield instance
@@ -77,10 +97,14 @@ def test_page_loads_and_shows_the_runs_numbers(browser, runs):
                            "times: swarmshapeViewer.times, precision: swarmshapeViewer.precisionM})")
     assert viewer["n"] == 120 and viewer["t"] == data["time_s"].size
     np.testing.assert_allclose(viewer["times"], data["time_s"], atol=1e-6)
+    half = half_steps(data["position_m"], data["slot_position_m"])
+    assert viewer["precision"] == pytest.approx(half.max(), rel=1e-12)  # what the page says is the encoding's
     for k in (0, 150, viewer["t"] - 1):
         assert page.evaluate(f"swarmshapeViewer.seek({k})") == k
         shown = np.array(page.evaluate(f"swarmshapeViewer.positionsAt({k})")).reshape(-1, 3)
-        assert np.abs(shown - data["position_m"][k]).max() <= viewer["precision"] + 1e-9
+        error = np.abs(shown - data["position_m"][k])
+        assert (error <= half * (1 + 1e-9)).all()  # within half a step on every axis
+        assert error.max() > 0.1 * half.min()  # and quantised indeed (not a copy of the float64 positions)
     assert problems == []
 
 
@@ -112,10 +136,12 @@ def test_screenshot_shows_followers_and_the_leader_in_their_colours(browser, run
 
 def test_streamed_run_plays_its_hdf5_positions(browser, runs):
     streamed = runs[1]
-    stored = open_recording(streamed / "trajectories.h5")["position"]
+    recording = open_recording(streamed / "trajectories.h5")
+    stored = recording["position"]
+    half = half_steps(stored[()], recording["slot_position"][()])
     page, problems = open_page(browser, streamed / "viewer.html")
-    precision = page.evaluate("swarmshapeViewer.precisionM")
+    assert page.evaluate("swarmshapeViewer.precisionM") == pytest.approx(half.max(), rel=1e-12)
     last = stored.shape[0] - 1
     shown = np.array(page.evaluate(f"swarmshapeViewer.positionsAt({last})")).reshape(-1, 3)
-    assert np.abs(shown - stored[last]).max() <= precision + 1e-6
+    assert (np.abs(shown - stored[last]) <= half * (1 + 1e-9)).all()
     assert problems == []

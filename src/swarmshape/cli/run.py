@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import signal
 import sys
+import threading
+from contextlib import contextmanager
 from pathlib import Path
 
 __all__ = ["add_parsers", "run", "summary_table"]
@@ -60,7 +63,33 @@ def _progress_bar(scenario):
                 bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.1f}/{total:.0f} sim s [{elapsed}<{remaining}]")
 
 
+@contextmanager
+def _writing_first(name: str):
+    """Ctrl-C while what was simulated is written (summary.json, the trajectories) waits until it is
+    written: each one is said and kept in the list yielded, not raised, so no file is left
+    half-written or missing."""
+    held = []
+
+    def hold(signum, frame):
+        held.append(signum)
+        if len(held) == 1:
+            try:
+                print(f"swarmshape: {name}: writing what was simulated first; then it stops", file=sys.stderr)
+            except RuntimeError:  # stderr was being written when the signal came: the note is only a courtesy
+                pass
+
+    previous = signal.signal(signal.SIGINT, hold) if threading.current_thread() is threading.main_thread() else None
+    try:
+        yield held
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGINT, previous)
+
+
 def run(args) -> int:
+    """``swarmshape run``: exit 0 done, 2 bad input (nothing simulated), 1 a run that failed or
+    outputs that could not be written, 130 interrupted; summary.json says ``completed: false`` and
+    why whenever the run stopped early, and is written whatever stopped it."""
     from swarmshape.io import write_summary, write_trajectories
     from swarmshape.model import ScenarioError, resolve_scenario
     from swarmshape.sim import SimulationError, simulate, vehicle_notes
@@ -85,17 +114,48 @@ def run(args) -> int:
     except (ScenarioError, ValueError) as error:
         print(f"swarmshape: {args.scenario}: {error}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:  # before the run began (its setup, compiling): nothing simulated, nothing written
+        print(f"swarmshape: {args.scenario}: interrupted before the run began", file=sys.stderr)
+        return 130
+    except OSError as error:  # the recording could not even be opened (a folder not writable)
+        print(f"swarmshape: {args.scenario}: {type(error).__name__}: {error}", file=sys.stderr)
+        return 1
     finally:
         if bar is not None:
             bar.close()
-    summary = result.summary()
-    write_summary(summary, out)
-    written = write_trajectories(result, out)
-    if not args.no_figures and result.time.size > 1:
+    with _writing_first(args.scenario) as held:
+        summary, written = result.summary(), []
+        try:
+            written = list(write_trajectories(result, out))
+        except OSError as error:
+            reason = f"trajectories not written ({type(error).__name__}: {error})"
+            print(f"swarmshape: {args.scenario}: {reason}", file=sys.stderr)
+            summary = {**summary, "completed": False,
+                       "stop_reason": "; ".join(r for r in (summary["stop_reason"], reason) if r)}
+            status = status or 1
+        try:
+            write_summary(summary, out)
+        except OSError as error:
+            print(f"swarmshape: {args.scenario}: summary.json not written ({type(error).__name__}: {error})",
+                  file=sys.stderr)
+            return status or 1
+    if held:
+        status = status or 130
+    figures = not args.no_figures and result.time.size > 1 and not held
+    if figures:
         from swarmshape.viz import save_figures
 
-        save_figures(result, out)
+        try:
+            save_figures(result, out)
+        except KeyboardInterrupt:
+            print(f"swarmshape: {args.scenario}: interrupted while drawing the figures (the rest is written)",
+                  file=sys.stderr)
+            figures, status = False, status or 130
+        except OSError as error:
+            print(f"swarmshape: {args.scenario}: figures not written ({type(error).__name__}: {error})",
+                  file=sys.stderr)
+            figures, status = False, status or 1
     print(summary_table(summary))
     tables = f"{out}/summary.json, " + ", ".join(Path(p).name for p in written)
-    print(f"wrote {tables}" + ("" if args.no_figures else ", figures (*.png)"))
+    print(f"wrote {tables}" + (", figures (*.png)" if figures else ""))
     return status

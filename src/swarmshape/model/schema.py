@@ -13,7 +13,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 
 __all__ = ["Scenario", "ScenarioError", "scenario_from_dict", "GRAVITY_MPS2", "SwarmConfig", "VehicleConfig",
            "DynamicsConfig", "LeaderConfig", "FormationConfig", "AssignmentConfig", "ControlConfig", "EventConfig",
-           "SafetyConfig", "LossEvent", "FaultsConfig", "LinkConfig", "WindConfig"]
+           "SafetyConfig", "LossEvent", "FaultsConfig", "LinkConfig", "WindConfig", "WorldConfig"]
 
 GRAVITY_MPS2 = 9.80665  # m/s², standard gravity
 
@@ -202,6 +202,12 @@ class LinkConfig(_Model):
     position_noise_m: NonNegative = 0.0
 
 
+class WorldConfig(_Model):
+    #: m (world z): the ground, where lost drones fall to and rest. Unset: z = 0, or the lower of
+    #: the leader's start and target when one is below 0 (swarmshape.sim.faults.ground_height)
+    ground_z_m: Finite | None = None
+
+
 class WindConfig(_Model):
     constant_mps2: Vector = [0.0, 0.0, 0.0]
     gust_mps2: NonNegative = 0.0
@@ -233,6 +239,7 @@ class Scenario(_Model):
     faults: FaultsConfig = FaultsConfig()
     link: LinkConfig = LinkConfig()
     wind: WindConfig = WindConfig()
+    world: WorldConfig = WorldConfig()
 
     @field_validator("control_period_s", "record_period_s")
     @classmethod
@@ -259,6 +266,10 @@ class Scenario(_Model):
         inner = self.dynamics.inner_step_s
         if inner is not None and abs(self.dt_s / inner - round(self.dt_s / inner)) > 1e-9 * self.dt_s / inner:
             raise ValueError(f"dynamics.inner_step_s: {inner:g} s does not divide dt_s ({self.dt_s:g} s)")
+        ground = self.world.ground_z_m
+        if ground is not None and ground > min(self.leader.start_m[2], self.leader.target_m[2]):
+            raise ValueError(f"world.ground_z_m: {ground:g} m is above the leader's start or target "
+                             f"(z = {self.leader.start_m[2]:g}, {self.leader.target_m[2]:g} m)")
         if self.duration_s / self.dt_s > 5e7:
             raise ValueError("dt_s: more than 5e7 steps; raise dt_s or shorten duration_s")
         return self

@@ -12,6 +12,13 @@ closest approach, the first crossing of the safety distance), not sample times.
 
 A drone with a non-finite position fails the separation check (it is reported with the first
 time it happened) and is left out of the distances, which NaN would otherwise hide.
+
+Lost drones (not ``active``: falling, or at rest on the ground) stay in the checks that concern
+the drones still flying: their closest approach to a flying drone is checked continuously like
+any pair and reported apart (``falling`` in the report, its own check ``separation_falling``,
+which fails the verdict when a lost drone passes closer than the safety distance to a flying one),
+and their altitude counts in the altitude floor and ceiling. Speed and acceleration limits are the
+flying vehicles' (a falling drone is not commanded), and two lost drones are no pair to check.
 """
 
 from __future__ import annotations
@@ -48,33 +55,44 @@ class SafetyLimits:
 class SafetyMonitor:
     """Running safety figures of one simulation (drone ids are indices into the swarm arrays)."""
 
-    def __init__(self, n: int, limits: SafetyLimits):
-        self.n, self.limits = n, limits
+    def __init__(self, n: int, limits: SafetyLimits, ground_z_m: float | None = None):
+        self.n, self.limits, self.ground_z_m = n, limits, ground_z_m
         self.min_separation_m, self.min_separation_at_s = math.inf, math.nan
         self.closest_pair = (-1, -1)
         self.pairs: dict[tuple[int, int], dict] = {}
         self.non_finite: dict | None = None  # first step with a non-finite position: time and drones
         self._all_ids = np.arange(n)
         self._samples: list = []  # (t, ids, position, velocity) of the open interval
+        self._flying = None  # (K,) bool over the open interval's ids: the drones flying (None: all)
         self._triu = None
+        # lost drones against flying ones: the closest approach, its time and pair, the close pairs
+        self.lost = np.zeros(n, dtype=bool)
+        self.on_ground = 0
+        self.falling = {"min_m": math.inf, "at_s": math.nan, "pair": (-1, -1), "pairs": {}}
         self.worst = {"speed": (0.0, math.nan, -1), "accel": (0.0, math.nan, -1),
                       "low": (math.inf, math.nan, -1), "high": (-math.inf, math.nan, -1)}
 
     def update(self, t: float, position, velocity, accel, active=None):
-        """Record one step. ``active`` (N,) bool selects the drones still flying (default all)."""
-        if active is None:
-            ids = self._all_ids
-        else:
-            ids = np.nonzero(active)[0]
-            position, velocity, accel = position[ids], velocity[ids], accel[ids]
+        """Record one step. ``active`` (N,) bool selects the drones still flying (default all); the
+        others are lost drones, checked against the flying ones and for altitude (module docstring)."""
+        ids = self._all_ids
         finite = np.isfinite(position).all(axis=1)
         if not finite.all():  # a drone whose position is unknown cannot be shown to be apart
-            if self.non_finite is None:
-                self.non_finite = {"at_s": t, "drones": ids[~finite].tolist()}
+            flown = finite if active is None else finite | ~np.asarray(active, bool)
+            if self.non_finite is None and not flown.all():
+                self.non_finite = {"at_s": t, "drones": ids[~flown].tolist()}
             ids, position, velocity, accel = ids[finite], position[finite], velocity[finite], accel[finite]
-        self._buffer_sample(t, ids, position, velocity)
-        self._extreme("speed", t, np.sqrt(np.einsum("ij,ij->i", velocity, velocity)), ids, np.argmax)
-        self._extreme("accel", t, np.sqrt(np.einsum("ij,ij->i", accel, accel)), ids, np.argmax)
+        flying = None
+        if active is not None:
+            flying = np.asarray(active, bool)[ids]
+            self.lost[ids[~flying]] = True
+            if self.ground_z_m is not None:
+                self.on_ground = int(np.count_nonzero(position[~flying, 2] <= self.ground_z_m))
+        self._buffer_sample(t, ids, position, velocity, flying)
+        moving = slice(None) if flying is None else flying
+        self._extreme("speed", t, np.sqrt(np.einsum("ij,ij->i", velocity[moving], velocity[moving])), ids[moving],
+                      np.argmax)
+        self._extreme("accel", t, np.sqrt(np.einsum("ij,ij->i", accel[moving], accel[moving])), ids[moving], np.argmax)
         self._extreme("low", t, position[:, 2], ids, np.argmin)
         self._extreme("high", t, position[:, 2], ids, np.argmax)
 
@@ -87,22 +105,31 @@ class SafetyMonitor:
         if better:
             self.worst[key] = (value, t, int(ids[k]))
 
-    def _buffer_sample(self, t, ids, position, velocity):
+    def _buffer_sample(self, t, ids, position, velocity, flying=None):
         """Add a sample to the open interval. A sample at the time of the last one replaces it
         (the interval was ended there by :meth:`end_interval`, and the drones may have changed);
-        a change of the drones within an interval closes it for the drones of both first."""
+        a change of the drones (or of who flies) within an interval closes it for the drones of both first."""
         samples = self._samples
         if samples and samples[-1][0] == t:
             samples.pop()
-        if samples and not np.array_equal(samples[0][1], ids):
+        changed = samples and not np.array_equal(samples[0][1], ids)
+        if samples and not changed and not _same_mask(self._flying, flying):
+            self._samples.append((t, ids, np.array(position, float), np.array(velocity, float)))
+            self.close_interval()
+            self._samples = []
+        elif changed:
             both = np.intersect1d(samples[0][1], ids)
             if both.size:
                 keep_old = np.isin(samples[0][1], both)
                 keep_new = np.isin(ids, both)
                 self._samples = [(ts, both, p[keep_old], v[keep_old]) for ts, _, p, v in samples]
                 self._samples.append((t, both, position[keep_new], velocity[keep_new]))
+                if self._flying is not None:
+                    self._flying = self._flying[keep_old]
                 self.close_interval()
             self._samples = []
+        if not self._samples:
+            self._flying = None if flying is None or flying.all() else flying.copy()
         self._samples.append((t, ids, np.array(position, float), np.array(velocity, float)))
         if len(self._samples) > MAX_INTERVAL_STEPS:
             self.close_interval()
@@ -128,7 +155,6 @@ class SafetyMonitor:
         self._samples = [samples[-1]]
 
     def _separation(self, samples, ids):
-        safety = self.limits.distance_m
         times = np.array([s[0] for s in samples])
         positions = np.stack([s[2] for s in samples])
         velocities = np.stack([s[3] for s in samples[:-1]]) if len(samples) > 1 else np.zeros((0, ids.size, 3))
@@ -136,19 +162,53 @@ class SafetyMonitor:
         if dts.size == 0:  # one sample: a point check, as a degenerate step of zero motion
             positions, velocities, dts = np.stack([positions[0], positions[0]]), np.zeros((1, ids.size, 3)), np.ones(1)
             times = np.array([times[0], times[0] + 1.0])
+        single = len(samples) == 1
+        flying = self._flying
+        if flying is None:
+            self._flying_pairs(times, positions, velocities, dts, ids, single)
+            return
+        fly, fall = np.nonzero(flying)[0], np.nonzero(~flying)[0]
+        if fly.size >= 2:  # the flying drones alone, as if the lost ones were not there
+            self._flying_pairs(times, positions[:, fly], velocities[:, fly], dts, ids[fly], single)
+        if fly.size and fall.size:
+            self._falling_pairs(times, positions, velocities, dts, ids, fly, fall, single)
+
+    def _flying_pairs(self, times, positions, velocities, dts, ids, single):
         reach = excursion_bound(positions, velocities, dts)
         pairs = self._candidates(positions, reach, ids.size)
         if pairs.shape[0] == 0:
             return
-        best, a, b, step, tau, close = interval_closest(positions, velocities, dts, pairs, safety, self.min_separation_m,
-                                                        reach)
+        best, a, b, step, tau, close = interval_closest(positions, velocities, dts, pairs, self.limits.distance_m,
+                                                        self.min_separation_m, reach)
         if a >= 0 and best < self.min_separation_m:
-            when = times[step] + min(tau, times[step + 1] - times[step]) if len(samples) > 1 else times[0]
+            when = times[0] if single else times[step] + min(tau, times[step + 1] - times[step])
             self.min_separation_m, self.min_separation_at_s = float(best), float(when)
             self.closest_pair = tuple(sorted((int(ids[a]), int(ids[b]))))
-        for i, j, gap, step_min, tau_min, step_first, tau_first, _ in close:
-            self._close_pair(samples, ids, positions, velocities, dts, times, int(i), int(j), float(gap),
-                             int(step_min), float(tau_min), int(step_first), float(tau_first))
+        for row in close:
+            self._close_pair(self.pairs, single, ids, positions, velocities, dts, times, row)
+
+    def _falling_pairs(self, times, positions, velocities, dts, ids, fly, fall, single):
+        """Every lost drone against every flying one (a k-d tree of the flying drones beyond
+        ``PDIST_MAX_DRONES`` drones: the pairs within reach of the closest such distance so far)."""
+        record, safety = self.falling, self.limits.distance_m
+        reach = excursion_bound(positions, velocities, dts)
+        if ids.size <= PDIST_MAX_DRONES:
+            pairs = np.column_stack([np.repeat(fall, fly.size), np.tile(fly, fall.size)]).astype(np.int64)
+        else:
+            flying_tree, start = cKDTree(positions[0, fly]), positions[0, fall]
+            nearest = float(flying_tree.query(start, k=1)[0].min())
+            radius = max(safety, min(record["min_m"], nearest)) + reach[fly].max() + reach[fall].max() + 1e-9
+            near = cKDTree(start).sparse_distance_matrix(flying_tree, radius, output_type="ndarray")
+            pairs = np.column_stack([fall[near["i"]], fly[near["j"]]]).astype(np.int64)
+        if pairs.shape[0] == 0:
+            return
+        best, a, b, step, tau, close = interval_closest(positions, velocities, dts, pairs, safety, record["min_m"],
+                                                        reach)
+        if a >= 0 and best < record["min_m"]:
+            when = times[0] if single else times[step] + min(tau, times[step + 1] - times[step])
+            record.update(min_m=float(best), at_s=float(when), pair=tuple(sorted((int(ids[a]), int(ids[b])))))
+        for row in close:
+            self._close_pair(record["pairs"], single, ids, positions, velocities, dts, times, row)
 
     def _candidates(self, positions, reach, n):
         if n <= PDIST_MAX_DRONES:
@@ -163,8 +223,11 @@ class SafetyMonitor:
             threshold = max(self.limits.distance_m, float(tree.query(start, k=2)[0][:, 1].min()))
         return tree.query_pairs(threshold + 2 * reach + 1e-9, output_type="ndarray").astype(np.int64)
 
-    def _close_pair(self, samples, ids, positions, velocities, dts, times, i, j, gap, step_min, tau_min,
-                    step_first, tau_first):
+    def _close_pair(self, pairs, single, ids, positions, velocities, dts, times, row):
+        """Keep in ``pairs`` the closest moment (and the first under the distance) of one close row of
+        :func:`~swarmshape.safety.separation.interval_closest`."""
+        i, j, gap, step_min, tau_min, step_first, tau_first = int(row[0]), int(row[1]), float(row[2]), int(row[3]), \
+            float(row[4]), int(row[5]), float(row[6])
         a, b = int(ids[i]), int(ids[j])
         key = (min(a, b), max(a, b))
 
@@ -173,14 +236,13 @@ class SafetyMonitor:
                 2 * (positions[step + 1, k] - positions[step, k] - velocities[step, k] * dts[step]) / dts[step] ** 2)
             return ((point(i) + point(j)) / 2).tolist()
 
-        single = len(samples) == 1
         at_min = times[0] if single else times[step_min] + tau_min
         first = times[0] if single else times[step_first] + tau_first
-        record = self.pairs.get(key)
+        record = pairs.get(key)
         if record is None or gap < record["min_distance_m"]:
-            self.pairs[key] = {"drones": list(key), "first_at_s": float(first) if record is None else record["first_at_s"],
-                               "min_distance_m": gap, "min_at_s": float(at_min),
-                               "where_m": where(step_min, 0.0 if single else tau_min)}
+            pairs[key] = {"drones": list(key), "first_at_s": float(first) if record is None else record["first_at_s"],
+                          "min_distance_m": gap, "min_at_s": float(at_min),
+                          "where_m": where(step_min, 0.0 if single else tau_min)}
 
     def report(self) -> dict:
         """The ``safety`` section of ``summary.json``: figures, and pass/fail per limit (closes
@@ -198,7 +260,16 @@ class SafetyMonitor:
         if limits.max_altitude_m is not None:
             checks["altitude_ceiling"] = high[0] <= limits.max_altitude_m
         closest = sorted(self.pairs.values(), key=lambda r: r["min_distance_m"])
-        return {
+        falling = None
+        if self.lost.any():  # lost drones against the flying ones, apart from the flying pairs (never left out)
+            record = self.falling
+            checks["separation_falling"] = record["min_m"] >= limits.distance_m
+            falling = {"ground_z_m": self.ground_z_m, "lost_drones": np.nonzero(self.lost)[0].tolist(),
+                       "on_ground": self.on_ground, "min_separation_m": record["min_m"],
+                       "min_separation_at_s": record["at_s"], "closest_pair": list(record["pair"]),
+                       "close_pairs": len(record["pairs"]),
+                       "closest_pairs": sorted(record["pairs"].values(), key=lambda r: r["min_distance_m"])[:20]}
+        report = {
             "passed": all(checks.values()),
             "checks": checks,
             "limits": {k: v for k, v in vars(limits).items()},
@@ -213,7 +284,17 @@ class SafetyMonitor:
             "min_altitude": {"value_m": low[0], "at_s": low[1], "drone": low[2]},
             "max_altitude": {"value_m": high[0], "at_s": high[1], "drone": high[2]},
         }
+        if falling is not None:
+            report["falling"] = falling
+        return report
 
     def close_pairs(self) -> np.ndarray:
         self.close_interval()
         return np.array(sorted(self.pairs), dtype=np.int64).reshape(-1, 2)
+
+
+def _same_mask(a, b) -> bool:
+    """Whether two ``flying`` masks (None: all fly) say the same."""
+    if a is None or b is None:
+        return (a is None or a.all()) and (b is None or b.all())
+    return a.shape == b.shape and bool(np.array_equal(a, b))

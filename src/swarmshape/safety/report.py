@@ -27,17 +27,26 @@ def format_safety(summary: dict) -> str:
         "altitude_ceiling": (f"<= {limits['max_altitude_m']} m", _fmt(safety["max_altitude"]["value_m"], "m")
                              + f" (drone {safety['max_altitude']['drone']})"),
     }
+    falling = safety.get("falling")
+    if falling is not None:  # lost drones against the flying ones
+        shown["separation_falling"] = (f">= {limits['distance_m']:g} m", _fmt(falling["min_separation_m"], "m")
+                                       + f" at t = {falling['min_separation_at_s']:.2f} s, drones "
+                                       f"{falling['closest_pair']} (lost to flying)")
+    width = max(17, *map(len, shown))
     for name, (limit, seen) in shown.items():
         verdict = safety["checks"].get(name)
         mark = "not checked" if verdict is None else ("pass" if verdict else "FAIL")
-        lines.append(f"  {name:<17} {mark:<12} limit {limit:<18} seen {seen}")
-    pairs = safety["closest_pairs"]
+        lines.append(f"  {name:<{width}} {mark:<12} limit {limit:<18} seen {seen}")
     lines += ["", f"pairs closer than {limits['distance_m']:g} m: {safety['close_pairs']}"
-              + (f" (closest {len(pairs)} listed)" if pairs else "")]
-    for pair in pairs:
-        where = ", ".join(f"{x:.1f}" for x in pair["where_m"])
-        lines.append(f"  drones {pair['drones'][0]:>4} & {pair['drones'][1]:<4} {pair['min_distance_m']:7.2f} m "
-                     f"at t = {pair['min_at_s']:7.2f} s (first under at {pair['first_at_s']:.2f} s) near ({where}) m")
+              + (f" (closest {len(safety['closest_pairs'])} listed)" if safety["closest_pairs"] else "")]
+    lines += _pair_lines(safety["closest_pairs"])
+    if falling is not None:
+        ground = "-" if falling["ground_z_m"] is None else f"z = {falling['ground_z_m']:g} m"
+        lines += ["", f"lost drones: {len(falling['lost_drones'])}, falling to the ground at {ground}, "
+                      f"{falling['on_ground']} on it at the end; within {limits['distance_m']:g} m of a flying drone: "
+                      f"{falling['close_pairs']}" + (f" (closest {len(falling['closest_pairs'])} listed)"
+                                                     if falling["closest_pairs"] else "")]
+        lines += _pair_lines(falling["closest_pairs"])
     if safety.get("non_finite_position"):
         bad = safety["non_finite_position"]
         lines.append(f"non-finite position: drones {bad['drones']} at t = {bad['at_s']:.2f} s (separation fails)")
@@ -46,11 +55,11 @@ def format_safety(summary: dict) -> str:
         lines += ["", "actuators (X-quadrotor, thrust m(a + g) of what flew):",
                   f"  max rotor speed   {actuators['max_rotor_speed_radps']:.0f} rad/s of "
                   f"{actuators['rotor_speed_limit_radps']:.0f} (drone {actuators['max_rotor_speed_drone']} at "
-                  f"t = {actuators['max_rotor_speed_at_s']:.2f} s)",
+                  f"t = {_fmt(actuators['max_rotor_speed_at_s'], 's')})",
                   f"  saturated         {100 * actuators['saturated_fraction']:.2f} % of drone-steps "
                   f"({actuators['saturated_drone_steps']} of {actuators['drone_steps']})",
                   f"  max tilt          {actuators['max_tilt_deg']:.1f} deg (drone {actuators['max_tilt_drone']} at "
-                  f"t = {actuators['max_tilt_at_s']:.2f} s)"]
+                  f"t = {_fmt(actuators['max_tilt_at_s'], 's')})"]
         if "cut_fraction" in actuators:
             lines.append(f"  commands cut      {100 * actuators['cut_fraction']:.2f} % of drone-steps by the thrust cone "
                          f"({actuators['cut_drone_steps']}), mean {actuators['mean_cut_mps2']:.2f} m/s², largest "
@@ -63,6 +72,15 @@ def format_safety(summary: dict) -> str:
         what = f"lost {fault['lost']}" if fault["lost"] else f"drone {fault['new_leader']} promoted to leader"
         lines.append(f"fault at {fault['at_s']:.2f} s: {what}; recovered after {_fmt(fault['recovery_s'], 's')}")
     return "\n".join(lines)
+
+
+def _pair_lines(pairs) -> list[str]:
+    lines = []
+    for pair in pairs:
+        where = ", ".join(f"{x:.1f}" for x in pair["where_m"])
+        lines.append(f"  drones {pair['drones'][0]:>4} & {pair['drones'][1]:<4} {pair['min_distance_m']:7.2f} m "
+                     f"at t = {pair['min_at_s']:7.2f} s (first under at {pair['first_at_s']:.2f} s) near ({where}) m")
+    return lines
 
 
 def _tracking(plan: dict) -> str:

@@ -1,4 +1,4 @@
-"""Faults and disturbances: drone losses, the followers' link to the leader, wind.
+"""Faults and disturbances: drone losses and where lost drones fall, the followers' link to the leader, wind.
 
 Every random draw here comes from the generator handed in (the simulation derives it from the
 scenario's seed, separately from the initial cloud's), so a scenario stays reproducible bit for
@@ -11,7 +11,9 @@ from collections import deque
 
 import numpy as np
 
-__all__ = ["LeaderLink", "Wind", "random_losses", "promote_follower"]
+from swarmshape.model import GRAVITY_MPS2
+
+__all__ = ["LeaderLink", "Wind", "random_losses", "promote_follower", "ground_height", "fall"]
 
 
 class LeaderLink:
@@ -77,3 +79,36 @@ def promote_follower(position, followers: np.ndarray, leader_position) -> int:
     """The documented failover rule: the follower closest to the lost leader's last position."""
     gaps = np.linalg.norm(position[followers] - leader_position, axis=1)
     return int(followers[int(np.argmin(gaps))])
+
+
+def ground_height(scenario) -> float:
+    """The ground, m (world z), where lost drones come to rest: ``world.ground_z_m`` as the
+    scenario states it; unset, z = 0, or the lower of the leader's start and target when one is
+    below 0 (so a scenario flown below z = 0 still has its ground under the leader)."""
+    if scenario.world.ground_z_m is not None:
+        return float(scenario.world.ground_z_m)
+    return min(0.0, float(scenario.leader.start_m[2]), float(scenario.leader.target_m[2]))
+
+
+def fall(position, velocity, dt: float, ground_z_m: float):
+    """How lost drones (L, 3 positions m and velocities m/s, world) move over one step of ``dt`` s.
+
+    Returns ``(accel, rest_z)``: the constant acceleration (L, 3) m/s² each flies over the step,
+    and ``rest_z`` (L,) m, the height it rests at from the step's end (velocity 0 from then on; NaN
+    while it still falls). A lost drone falls freely (g, no drag) until the step in which it would
+    reach the ground: over that step it flies the one constant acceleration that puts it on the
+    ground at the step's end, and there it stays. So its path stays one quadratic per step, which
+    the continuous separation check follows exactly, and it touches down at most one step late
+    (meanwhile at most ``|v_z| dt / 4`` below the ground: 0.6 m at 240 m/s and dt = 10 ms). A drone
+    at or below the ground (lost there) stops where it is.
+    """
+    z, vz = position[:, 2], velocity[:, 2]
+    accel = np.zeros_like(position)
+    accel[:, 2] = -GRAVITY_MPS2
+    down = z <= ground_z_m
+    landing = ~down & (z + vz * dt - 0.5 * GRAVITY_MPS2 * dt * dt <= ground_z_m)
+    accel[landing, 2] = 2 * (ground_z_m - z[landing] - vz[landing] * dt) / (dt * dt)
+    accel[down] = -2 * velocity[down] / dt  # back where it was at the step's end: it stops there
+    rest_z = np.full(z.shape, np.nan)
+    rest_z[landing], rest_z[down] = ground_z_m, z[down]
+    return accel, rest_z

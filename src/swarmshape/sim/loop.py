@@ -24,17 +24,19 @@ follower control law, and the formation is re-generated for one drone fewer arou
 
 from __future__ import annotations
 
+import signal
+import threading
 import time
 
 import numpy as np
 
 from swarmshape.assignment import assign
-from swarmshape.model import Scenario
+from swarmshape.model import Scenario, ScenarioError
 from swarmshape.safety import SafetyMonitor
 from swarmshape.sim import stages
-from swarmshape.sim.actuators import GRAVITY_MPS2, ActuatorLog, thrust_vector
+from swarmshape.sim.actuators import ActuatorLog, thrust_vector
 from swarmshape.sim.dynamics import Achieved, SwarmState, achieved_acceleration, step
-from swarmshape.sim.faults import LeaderLink, Wind
+from swarmshape.sim.faults import LeaderLink, Wind, fall, ground_height
 from swarmshape.sim.matching_policy import MatchingPolicy
 from swarmshape.sim.recorder import choose_recorder
 from swarmshape.sim.results import SimResult, SimulationError
@@ -65,7 +67,9 @@ class _RunState:
         self.fleet = stages.Fleet(np.ones(n, dtype=bool))
         self.losses_done = 0
         self.matching = MatchingPolicy(s.assignment, n)
-        self.monitor = SafetyMonitor(n, setup.limits)
+        self.ground_z_m = ground_height(s)  # lost drones fall to it and rest there
+        self.resting = None  # (N,) m: the height each lost drone rests at after the step being flown (NaN: falls)
+        self.monitor = SafetyMonitor(n, setup.limits, self.ground_z_m)
         self.actuators = ActuatorLog(n, s.vehicle.mass_kg, setup.rotors)
         self.accel = np.zeros((n, 3))  # commanded, m/s², world
         self.achieved = Achieved(self.accel, np.zeros(n, dtype=bool), np.zeros(n, dtype=bool))  # what flies
@@ -81,14 +85,33 @@ class _RunState:
         return np.where(slot_of < self.n_slots, slot_of, -1)
 
     def net_accel(self, dt: float) -> np.ndarray:
-        """The acceleration flown plus wind for flying drones; free fall for lost ones (m/s², world)."""
+        """The acceleration flown plus wind for flying drones; for lost ones the fall to the ground
+        (:func:`~swarmshape.sim.faults.fall`; :meth:`land` rests them there after the step), m/s², world."""
         accel = self.achieved.accel
         if self.wind.active:
             accel = accel + self.wind.step(dt)
+        self.resting = None
         if not self.fleet.alive.all():
             accel = accel.copy()
-            accel[~self.fleet.alive] = [0.0, 0.0, -GRAVITY_MPS2]
+            lost = ~self.fleet.alive
+            accel[lost], self.resting = self.falling(lost, dt)
         return accel
+
+    def falling(self, lost: np.ndarray, dt: float):
+        """``(accel (L, 3), rest_z (N,))`` of the ``lost`` drones over the next step (NaN: not at rest after it)."""
+        accel, rest = fall(self.state.position[lost], self.state.velocity[lost], dt, self.ground_z_m)
+        resting = np.full(lost.size, np.nan)
+        resting[lost] = rest
+        return accel, resting
+
+    def land(self, state: SwarmState) -> SwarmState:
+        """Lost drones that reached the ground in the step just flown rest on it: velocity 0, height
+        the ground's exactly."""
+        if self.resting is not None:
+            down = ~np.isnan(self.resting)
+            state.velocity[down] = 0.0
+            state.position[down, 2] = self.resting[down]
+        return state
 
 
 def _control_step(setup: Setup, run: _RunState, t: float):
@@ -156,10 +179,17 @@ def simulate(scenario: Scenario, *, progress=None, recorder=None, record: str = 
     Raises
     ------
     SimulationError
-        The state turned non-finite, or the run was interrupted (Ctrl-C); ``error.partial`` is a
-        ``SimResult`` with ``completed=False`` holding everything up to that moment.
+        The run stopped early: the state turned non-finite, it was interrupted (Ctrl-C;
+        ``error.interrupted``), any other error was raised mid-run (a solver's ``RuntimeError`` or
+        ``ValueError``, ``OSError`` from a full disk; the error is ``__cause__``), or the recording
+        could not be written whole. ``error.partial`` is a ``SimResult`` with ``completed=False``
+        and ``stop_reason`` saying why, holding everything up to that moment; its recording is
+        consistent (every per-frame array has the same length). A second Ctrl-C while the recording
+        is finished is ignored.
     ValueError
-        ``record`` is not one of the three, or ``"stream"`` without a ``recording_path``.
+        ``record`` is not one of the three, or ``"stream"`` without a ``recording_path``
+        (:class:`~swarmshape.model.ScenarioError` for a scenario file met when first used, e.g. a
+        formation's CSV: the recording is closed whole first).
     """
     make_recorder = choose_recorder(scenario, record, recording_path)  # checks record and its path
     make_recorder = recorder or make_recorder
@@ -172,65 +202,112 @@ def simulate(scenario: Scenario, *, progress=None, recorder=None, record: str = 
     n_steps = int(round(s.duration_s / dt))
     control_every = control_steps(s)
     record_every = max(1, int(round(s.record_period_s / dt)))
-    history = make_recorder(n_steps // record_every + 1, s.swarm.n_drones)
     path_length = np.zeros(s.swarm.n_drones)
     previous_position = None
     report_every = max(1, n_steps // 200)
-    error = None
-    try:
-        for k in range(n_steps + 1):
-            t = k * dt
-            if run.fleet.leader_kinematic:
-                p_leader, v_leader, a_leader = setup.plan.state(t)
-                run.state.position[0], run.state.velocity[0] = p_leader, v_leader
-            _check_finite(run.state.position, run.state.velocity, t)  # every step, before any solve sees it
-            if k % control_every == 0:
-                run.monitor.end_interval(t, run.state.position, run.state.velocity)  # separation, continuously
-                _control_step(setup, run, t)
-                flown = run.fleet.alive.copy()
+    error, t = None, 0.0
+    with _Interrupts() as interrupts:  # Ctrl-C stops the loop once; the recording is always finished whole
+        history = make_recorder(n_steps // record_every + 1, s.swarm.n_drones)
+        try:
+            interrupts.arm()
+            for k in range(n_steps + 1):
+                t = k * dt
                 if run.fleet.leader_kinematic:
-                    run.accel[0] = a_leader
-                    flown[0] = False  # the plan's leader flies its plan exactly
-                if run.quadrotors is None:  # a quadrotor's achieved acceleration comes from flying it
-                    run.achieved = achieved_acceleration(run.accel, setup.cone, flown)
-                run.actuators.update(t, run.accel, run.achieved, run.yaw, flown, run.measured_rotors)  # vehicles only
-            position, velocity, alive = run.state.position, run.state.velocity, run.fleet.alive
-            run.monitor.update(t, position, velocity, run.achieved.accel, None if alive.all() else alive)
-            if previous_position is not None:
-                path_length += np.linalg.norm(position - previous_position, axis=1)
-            previous_position = position
-            if k % record_every == 0:
-                history.record(t, position=position, velocity=velocity, accel=run.accel,
-                               accel_achieved=run.achieved.accel,
-                               thrust=thrust_vector(run.achieved.accel, s.vehicle.mass_kg,
-                                                    s.vehicle.gravity_compensation),
-                               slot_of=run.slots_held(), slot_position=run.slot_now, alive=alive,
-                               leader_id=run.fleet.leader, formation_index=setup.names.index(run.phase_key[0]),
-                               rotor_speed_max=run.actuators.rotor_speed_max)
-            if progress is not None and k % report_every == 0:
-                progress(t, s.duration_s)
-            if k == n_steps:
-                break
-            if run.quadrotors is None:
-                run.state = step(run.state, run.net_accel(dt), dt, s.vehicle.max_speed_mps, check=False)
-            else:
-                run.state = _fly_quadrotors(setup, run, dt)
-    except KeyboardInterrupt:
-        error = SimulationError(f"interrupted at t = {t:.2f} s", interrupted=True)
-    except SimulationError as failure:
-        error = failure
-        if not np.isfinite(run.state.position).all():  # the monitor sees it: separation cannot be shown
-            run.monitor.update(t, run.state.position, run.state.velocity, run.achieved.accel, run.fleet.alive)
-    result = _result(setup, run, history, path_length, wall_start, error)
-    if error is not None:
+                    p_leader, v_leader, a_leader = setup.plan.state(t)
+                    run.state.position[0], run.state.velocity[0] = p_leader, v_leader
+                _check_finite(run.state.position, run.state.velocity, t)  # every step, before any solve sees it
+                if k % control_every == 0:
+                    run.monitor.end_interval(t, run.state.position, run.state.velocity)  # separation, continuously
+                    _control_step(setup, run, t)
+                    flown = run.fleet.alive.copy()
+                    if run.fleet.leader_kinematic:
+                        run.accel[0] = a_leader
+                        flown[0] = False  # the plan's leader flies its plan exactly
+                    if run.quadrotors is None:  # a quadrotor's achieved acceleration comes from flying it
+                        run.achieved = achieved_acceleration(run.accel, setup.cone, flown)
+                    run.actuators.update(t, run.accel, run.achieved, run.yaw, flown, run.measured_rotors)  # vehicles only
+                position, velocity, alive = run.state.position, run.state.velocity, run.fleet.alive
+                run.monitor.update(t, position, velocity, run.achieved.accel, None if alive.all() else alive)
+                if previous_position is not None:
+                    path_length += np.linalg.norm(position - previous_position, axis=1)
+                previous_position = position
+                if k % record_every == 0:
+                    _record(history, setup, run, t)
+                if progress is not None and k % report_every == 0:
+                    progress(t, s.duration_s)
+                if k == n_steps:
+                    break
+                if run.quadrotors is None:
+                    run.state = run.land(step(run.state, run.net_accel(dt), dt, s.vehicle.max_speed_mps, check=False))
+                else:
+                    run.state = _fly_quadrotors(setup, run, dt)
+        except KeyboardInterrupt:
+            error = SimulationError(f"interrupted at t = {t:.2f} s", interrupted=True)
+        except SimulationError as failure:
+            error = failure
+            if not np.isfinite(run.state.position).all():  # the monitor sees it: separation cannot be shown
+                run.monitor.update(t, run.state.position, run.state.velocity, run.achieved.accel, run.fleet.alive)
+        except ScenarioError:  # bad input met when first used (a formation's file): no run, but a whole file
+            interrupts.disarm()
+            history.finish()
+            raise
+        except Exception as failure:  # a solver's error, a full disk, ...: a failed run (bad input is caught before)
+            error = SimulationError(f"failed at t = {t:.2f} s: {type(failure).__name__}: {failure}")
+            error.__cause__ = failure
+        interrupts.disarm()
+        if error is not None and getattr(history, "recorded", 1) == 0:  # stopped before the first frame: keep the start
+            try:
+                _record(history, setup, run, t)
+            except OSError:
+                pass
+        result = _result(setup, run, history, path_length, wall_start, error)
+    if result.stop_reason is not None:
+        error = error or SimulationError(result.stop_reason)
         error.partial = result
         raise error
     return result
 
 
+class _Interrupts:
+    """SIGINT (Ctrl-C) during a run: held back while the recording is opened, then (:meth:`arm`)
+    the first one raises ``KeyboardInterrupt`` and stops the loop; every later one, and any after
+    :meth:`disarm`, is ignored until the context ends, so that finishing the recording (flushing
+    the last frames, closing the file) cannot be cut short by a second Ctrl-C. Signals reach only
+    the main thread; elsewhere (a sweep's worker) this does nothing."""
+
+    def __init__(self):
+        self.armed, self.held, self.previous = False, 0, None
+
+    def __enter__(self):
+        if threading.current_thread() is threading.main_thread():
+            self.previous = signal.signal(signal.SIGINT, self._handle)
+        return self
+
+    def __exit__(self, *exc):
+        if self.previous is not None:
+            signal.signal(signal.SIGINT, self.previous)
+        return False
+
+    def _handle(self, signum, frame):
+        if self.armed:
+            self.armed = False
+            raise KeyboardInterrupt
+        self.held += 1
+
+    def arm(self):
+        """From now on the first Ctrl-C stops the run (one held back meanwhile does so at once)."""
+        self.armed = True
+        if self.held:
+            self.held, self.armed = 0, False
+            raise KeyboardInterrupt
+
+    def disarm(self):
+        self.armed = False
+
+
 def _fly_quadrotors(setup: Setup, run: _RunState, dt: float) -> SwarmState:
     """Fly the rigid bodies ``dt`` s under the held commands (controller, mixer, RK4 at the inner
-    rate), then wind as an acceleration on top and free fall for lost drones; stores what flew."""
+    rate), then wind as an acceleration on top and the fall to the ground for lost drones; stores what flew."""
     quadrotors = run.quadrotors
     quadrotors.position[:], quadrotors.velocity[:] = run.state.position, run.state.velocity  # the plan's leader
     flown, achieved = setup.quadrotor.step(quadrotors, run.accel, run.yaw, dt)
@@ -242,16 +319,29 @@ def _fly_quadrotors(setup: Setup, run: _RunState, dt: float) -> SwarmState:
         velocity += gust * dt
         accel = accel + gust
     lost = ~run.fleet.alive
+    run.resting = None
     if lost.any():
-        fall = step(SwarmState(run.state.t, run.state.position[lost], run.state.velocity[lost]),
-                    np.broadcast_to([0.0, 0.0, -GRAVITY_MPS2], (int(lost.sum()), 3)), dt, check=False)
-        position[lost], velocity[lost] = fall.position, fall.velocity
+        drop, run.resting = run.falling(lost, dt)
+        fell = step(SwarmState(run.state.t, run.state.position[lost], run.state.velocity[lost]), drop, dt, check=False)
+        position[lost], velocity[lost] = fell.position, fell.velocity
         accel = accel.copy()
-        accel[lost] = [0.0, 0.0, -GRAVITY_MPS2]
+        accel[lost] = drop
     run.quadrotors = flown
     run.achieved = Achieved(accel, achieved.cut, achieved.saturated)
     run.measured_rotors = (achieved.rotor_speeds, achieved.tilt)
-    return SwarmState(run.state.t + dt, position.copy(), velocity.copy())
+    return run.land(SwarmState(run.state.t + dt, position.copy(), velocity.copy()))
+
+
+def _record(history, setup, run, t):
+    """One frame of the histories: the state now, the commands held, each drone's slot."""
+    s, state = setup.scenario, run.state
+    formation = setup.names.index(run.phase_key[0]) if run.phase_key is not None else setup.names.index(s.formation)
+    history.record(t, position=state.position, velocity=state.velocity, accel=run.accel,
+                   accel_achieved=run.achieved.accel,
+                   thrust=thrust_vector(run.achieved.accel, s.vehicle.mass_kg, s.vehicle.gravity_compensation),
+                   slot_of=run.slots_held(), slot_position=run.slot_now, alive=run.fleet.alive,
+                   leader_id=run.fleet.leader, formation_index=formation,
+                   rotor_speed_max=run.actuators.rotor_speed_max)
 
 
 def _check_finite(position, velocity, t):
@@ -262,10 +352,19 @@ def _check_finite(position, velocity, t):
 
 
 def _result(setup, run, history, path_length, wall_start, error):
+    """Finish the recording and build the result; ``stop_reason`` says why a run stopped early, and
+    which frames the recording holds when a write failed (a full disk)."""
     safety, close_pairs = run.monitor.report(), run.monitor.close_pairs()
     slot_changes = run.matching.changes_array()
     arrays = history.finish({"scenario": setup.scenario.name, "formation_names": setup.names},
                             {"slot_changes": slot_changes, "close_pairs": close_pairs, "path_length_m": path_length})
+    reason = None if error is None else str(error)
+    failed = getattr(history, "write_error", None)
+    if failed is not None:
+        kept = np.asarray(arrays["time"])
+        note = (f"the recording keeps the {kept.size} frames written whole (to t = "
+                f"{kept[-1] if kept.size else 0.0:.2f} s) after {type(failed).__name__}: {failed}")
+        reason = note if reason is None else f"{reason}; {note}"
     return SimResult(
         scenario=setup.scenario, leader_plan=setup.plan, time=np.asarray(arrays["time"]), position=arrays["position"],
         velocity=arrays["velocity"], accel=arrays["accel"], accel_achieved=arrays["accel_achieved"],
@@ -277,7 +376,6 @@ def _result(setup, run, history, path_length, wall_start, error):
         assignment_solve_s=np.array(run.matching.solve_seconds), safety=safety,
         close_pairs=close_pairs, path_length_m=path_length,
         rotor_speed_max=arrays["rotor_speed_max"], actuators=run.actuators.report(),
-        wall_time_s=time.perf_counter() - wall_start, completed=error is None,
-        stop_reason=None if error is None else str(error),
+        wall_time_s=time.perf_counter() - wall_start, completed=reason is None, stop_reason=reason,
         recording=str(history.path) if hasattr(history, "path") else None,
     )

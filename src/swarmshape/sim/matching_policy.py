@@ -48,6 +48,12 @@ class MatchingPolicy:
     Hysteresis (``config.hysteresis_m``, m): within the same problem a new optimum replaces the
     held matching only if it shortens :func:`distance_norm` (total, root-sum-square or longest
     distance, by objective) by more than ``hysteresis_m``.
+
+    With safe transitions (``config.transition = "safe"``) the slots are kept by squared distance
+    whatever ``config.objective`` says (:meth:`objective`): a plan ends on the squared-distance
+    optimum, and a common shift of the slots (the look-ahead ``v_L·Δt``) leaves that optimum where
+    it is, so the keeping goes on with the plan's matching; by total distance every two drones in a
+    line along the shift tie, and a swap between parked spares sent them head-on into each other.
     """
 
     def __init__(self, config, n_drones: int):
@@ -65,7 +71,8 @@ class MatchingPolicy:
             return self.slot_of[followers]
         start = time.perf_counter()
         priority = slot_priority(targets) if len(positions) < len(targets) else None
-        result = assign(positions, targets, objective=self.config.objective, transform=self.config.transform,
+        objective, transform = self.objective()
+        result = assign(positions, targets, objective=objective, transform=transform,
                         slot_priority=priority, warm_start=self.previous if same_problem else None)
         self.solve_seconds.append(time.perf_counter() - start)
         new = result.slot_of
@@ -78,6 +85,13 @@ class MatchingPolicy:
         self.previous = result
         self._set(t, key, followers, new)
         return new
+
+    def objective(self) -> tuple[str, str]:
+        """(objective, transform) of the solves: the scenario's, except with safe transitions, where
+        slots are kept by squared distance, the objective the transitions are planned and proved with."""
+        if self.config.transition == "safe":
+            return "sum_squared", "exact"
+        return self.config.objective, self.config.transform
 
     def adopt(self, t, key, followers, slot_of):
         """Take a matching decided elsewhere (a planned safe transition); the next solve is cold."""

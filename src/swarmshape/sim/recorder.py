@@ -52,6 +52,11 @@ class MemoryRecorder:
         self.arrays.update({k: np.empty(n_frames, dtype=d) for k, (_, d) in PER_FRAME.items()})
         self.count = 0
 
+    @property
+    def recorded(self) -> int:
+        """Frames recorded so far."""
+        return self.count
+
     def record(self, t: float, **state):
         """Store one frame: keyword arrays named as in the module docstring (``time`` is ``t``)."""
         for key, value in _frame(t, state).items():
@@ -67,9 +72,13 @@ class StreamRecorder:
     """Frames written to ``path`` (HDF5) as float32 (``slot_distance`` float64, so the metrics
     equal an in-memory run's), ``chunk_frames`` at a time.
 
-    The file is complete and readable after :meth:`finish` (also after an interrupted run: it
-    then holds the frames up to the stop). ``finish`` returns the datasets opened read-only,
-    which slice like numpy arrays (``position[k]`` is frame k, ``position[:, ids]`` drones ids).
+    The file is complete and readable after :meth:`finish` (also after an interrupted or failed
+    run: it then holds the frames up to the stop). Every per-frame dataset always ends with the same
+    number of frames: a write cut short (an interrupt within :meth:`record`, a full disk) is written
+    again by ``finish``, and where the disk is full every dataset is cut back to the frames written
+    whole (``count``), the file closed, and the error kept as ``write_error`` instead of raised.
+    ``finish`` returns the datasets opened read-only, which slice like numpy arrays (``position[k]``
+    is frame k, ``position[:, ids]`` drones ids); called again, it only opens them again.
     """
 
     def __init__(self, path, n_frames: int, n_drones: int, chunk_frames: int | None = None):
@@ -82,6 +91,7 @@ class StreamRecorder:
         self.file = h5py.File(self.path, "w")
         self.count = 0
         self.buffer: list[dict] = []
+        self.write_error: OSError | None = None
         for key, unit in VECTORS.items():
             self._dataset(key, (n_drones, 3), np.float32, unit)
         for key, (unit, dtype) in PER_DRONE.items():
@@ -98,12 +108,19 @@ class StreamRecorder:
                                            chunks=chunks, compression=compression, compression_opts=1 if shape else None)
         dataset.attrs["unit"] = unit
 
+    @property
+    def recorded(self) -> int:
+        """Frames recorded so far (written, and buffered)."""
+        return self.count + len(self.buffer)
+
     def record(self, t: float, **state):
         self.buffer.append({k: np.array(v, copy=True) for k, v in _frame(t, state).items()})
         if len(self.buffer) >= self.chunk_frames:
             self._flush()
 
     def _flush(self):
+        """Write the buffered frames after the ``count`` written whole; ``count`` moves on only once
+        every dataset holds them (so a flush cut short is done again in full by the next)."""
         if not self.buffer:
             return
         start, stop = self.count, self.count + len(self.buffer)
@@ -116,12 +133,29 @@ class StreamRecorder:
         """Write what is buffered, the run's ``attributes`` (str/number/list values) and
         ``extras`` (whole arrays: slot changes, close pairs, path lengths), close the writer, and
         return the per-frame datasets of the file opened read-only."""
-        self._flush()
-        for key, value in (attributes or {}).items():
-            self.file.attrs[key] = value
-        for key, value in (extras or {}).items():
-            self.file.create_dataset(f"run/{key}", data=np.asarray(value))
-        self.file.close()
+        import h5py
+
+        if not self.file:  # closed already: finished before
+            return open_recording(self.path)
+        try:
+            self._flush()
+            for key, value in (attributes or {}).items():
+                self.file.attrs[key] = value
+            for key, value in (extras or {}).items():
+                self.file.create_dataset(f"run/{key}", data=np.asarray(value))
+        except OSError as error:  # a full disk: keep the frames written whole, in every dataset alike
+            self.write_error, self.buffer = error, []
+            try:
+                for dataset in self.file.values():
+                    if isinstance(dataset, h5py.Dataset):
+                        dataset.resize(self.count, axis=0)
+            except OSError:
+                pass
+        finally:
+            try:
+                self.file.close()
+            except OSError as error:
+                self.write_error = self.write_error or error
         return open_recording(self.path)
 
 
