@@ -2,6 +2,8 @@
 
 Run:  python benchmarks/bench_serve.py [--sizes 100 1000 16000 25000] [--repeats 5] [--plan-size 16000]
                                        [--clients 4] [--requests 40]
+      python benchmarks/bench_serve.py --load [--load-clients 8] [--load-requests 25]
+                                       [--load-sizes 1000 2000 3000 5000] [--load-workers 1 2]
 
 Starts ``swarmshape serve`` as its own process on a free loopback port and calls it as Skybrush
 Studio for Blender does (gzip-compressed JSON POSTs with urllib). Point sets are show-like: a
@@ -15,6 +17,16 @@ closer than 3 m horizontally), ``plan-smart-rth`` from the sphere to the grid 3 
 of the sphere to home ``i`` of the grid, in the formations' own order). Then throughput of
 ``--requests`` 1,000-drone ``match-points`` calls from ``--clients`` concurrent clients, and a check
 that the server still answers correctly after bad requests.
+
+``--load`` (issue 19) instead starts ``swarmshape serve --workers W`` for each ``--load-workers``
+and sends ``--load-clients`` concurrent clients × ``--load-requests`` requests each, alternating a
+``plan-transition`` (a size from ``--load-sizes``, random points, six distinct problems) and a
+``queries/version``; it reports the small requests' p50/p95 latency while the plans run, the
+throughput (requests/s) and its ratio to the first worker count, the peak resident memory of the
+server and its workers together (the sum of each process's VmHWM), and whether every plan answer
+equals the library's sequential answer. The issue asks for 1,000–20,000-point plans; on a loaded
+2-core machine a 20,000-point plan takes ~10 s of CPU, so the default sizes stop at 5,000 (pass
+``--load-sizes 1000 5000 20000`` for the full range).
 """
 
 from __future__ import annotations
@@ -88,6 +100,101 @@ def peak_mb(pid):
     return float("nan")
 
 
+def start_server(extra):
+    """``swarmshape serve`` on a free loopback port with ``extra`` options, once it answers: (process, API root)."""
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        port = probe.getsockname()[1]
+    server = subprocess.Popen([sys.executable, "-m", "swarmshape.cli", "serve", "--port", str(port), *extra],
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    root = f"http://127.0.0.1:{port}/api/v1/"
+    deadline = time.time() + 120
+    while time.time() < deadline:
+        try:
+            urllib.request.urlopen(root + "queries/version", timeout=2).close()
+            break
+        except OSError:
+            time.sleep(0.3)
+    return server, root
+
+
+def process_tree_peak_mb(pid):
+    """Sum of VmHWM over ``pid`` and its descendants, MB."""
+    total, stack = 0.0, [pid]
+    while stack:
+        current = stack.pop()
+        try:
+            total += peak_mb(current)
+            with open(f"/proc/{current}/task/{current}/children") as children:
+                stack += [int(c) for c in children.read().split()]
+        except OSError:
+            continue
+    return total
+
+
+def load_run(args):
+    from swarmshape.shows import plan_transition
+
+    limits = {"max_velocity_xy": 8.0, "max_velocity_z": 3.0, "max_acceleration": 4.0,
+              "transition_method": "const_jerk", "matching_method": "optimal"}
+    problems = []
+    for k in range(6):
+        n = args.load_sizes[k % len(args.load_sizes)]
+        rng = np.random.default_rng(100 + k)
+        source, target = rng.uniform(0, 4 * math.sqrt(n) * 3, (n, 3)), rng.uniform(0, 4 * math.sqrt(n) * 3, (n, 3))
+        target[:, 2] += 60.0
+        problems.append({"version": 1, "source": source.tolist(), "target": target.tolist(), **limits})
+    sequential = []
+    for problem in problems:
+        plan = plan_transition(np.array(problem["source"]), np.array(problem["target"]), max_velocity_xy=8.0,
+                               max_velocity_z=3.0, max_acceleration=4.0)
+        sequential.append((plan.mapping, plan.durations_s))
+    print(f"load: {args.load_clients} clients x {args.load_requests} requests, half plan-transition of "
+          f"{', '.join(map(str, args.load_sizes))} points, half queries/version")
+    print(f"{'workers':>7} {'wall s':>8} {'req/s':>7} {'speed-up':>8} {'small p50 ms':>12} {'small p95 ms':>12} "
+          f"{'plan p50 s':>10} {'peak MB (all)':>13}  answers equal")
+    base = None
+    for workers in args.load_workers:
+        server, root = start_server(["--workers", str(workers), "--queue", str(4 * args.load_clients)])
+        try:
+            plans_running = [0]
+
+            def client(c):
+                small, plans, same = [], [], True
+                for r in range(args.load_requests):
+                    if (r + c) % 2:
+                        begin = time.perf_counter()
+                        busy = plans_running[0] > 0
+                        urllib.request.urlopen(root + "queries/version", timeout=60).close()
+                        if busy:
+                            small.append(time.perf_counter() - begin)
+                    else:
+                        k = (c * args.load_requests + r) % len(problems)
+                        plans_running[0] += 1
+                        begin = time.perf_counter()
+                        status, answer = post(root, "operations/plan-transition", problems[k])
+                        plans.append(time.perf_counter() - begin)
+                        plans_running[0] -= 1
+                        same &= status == 200 and (answer["mapping"], answer["durations"]) == sequential[k]
+                return small, plans, same
+
+            begin = time.perf_counter()
+            with ThreadPoolExecutor(args.load_clients) as pool:
+                results = list(pool.map(client, range(args.load_clients)))
+            wall = time.perf_counter() - begin
+            small = [x for r in results for x in r[0]]
+            plans = [x for r in results for x in r[1]]
+            rate = args.load_clients * args.load_requests / wall
+            base = base or rate
+            p50, p95 = (np.percentile(small, [50, 95]) * 1000) if small else (float("nan"),) * 2
+            print(f"{workers:>7} {wall:8.1f} {rate:7.2f} {rate / base:8.2f} {p50:12.1f} {p95:12.1f} "
+                  f"{np.median(plans):10.2f} {process_tree_peak_mb(server.pid):13.0f}  "
+                  f"{all(r[2] for r in results)}", flush=True)
+        finally:
+            server.terminate()
+            server.wait(20)
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--sizes", type=int, nargs="+", default=[100, 1000, 16000, 25000])
@@ -95,21 +202,16 @@ def main(argv=None):
     parser.add_argument("--plan-size", type=int, default=16000)
     parser.add_argument("--clients", type=int, default=4)
     parser.add_argument("--requests", type=int, default=40)
+    parser.add_argument("--load", action="store_true", help="only the load run of issue 19 (module docstring)")
+    parser.add_argument("--load-clients", type=int, default=8)
+    parser.add_argument("--load-requests", type=int, default=25)
+    parser.add_argument("--load-sizes", type=int, nargs="+", default=[1000, 2000, 3000, 5000])
+    parser.add_argument("--load-workers", type=int, nargs="+", default=[1, 2])
     args = parser.parse_args(argv)
-    with socket.socket() as probe:
-        probe.bind(("127.0.0.1", 0))
-        port = probe.getsockname()[1]
-    server = subprocess.Popen([sys.executable, "-m", "swarmshape.cli", "serve", "--port", str(port)],
-                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    root = f"http://127.0.0.1:{port}/api/v1/"
+    if args.load:
+        return load_run(args)
+    server, root = start_server([])
     try:
-        deadline = time.time() + 60
-        while time.time() < deadline:
-            try:
-                urllib.request.urlopen(root + "queries/version", timeout=2).close()
-                break
-            except OSError:
-                time.sleep(0.2)
         limits = {"max_velocity_xy": 8.0, "max_velocity_z": 3.0, "max_acceleration": 4.0,
                   "transition_method": "const_jerk", "matching_method": "optimal"}
         print(f"{'endpoint':<16} {'N':>6} {'p50 s':>8} {'p95 s':>8} {'server peak MB':>15}  answer")

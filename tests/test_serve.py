@@ -132,7 +132,7 @@ BAD = [
                                     "max_velocity_z": 2, "max_acceleration": 1, "matching_method": "greedy"},
      "matching_method: 'greedy' is not provided"),
     ("operations/match-points", [1, 2, 3], "expected a JSON object"),
-    ("operations/render", {"input": {}}, "not provided by swarmshape"),
+    ("operations/render", {"input": {}}, "input.format: None is not served"),
     ("operations/plan-smart-rth", {"version": 1}, "source: Field required"),
     ("operations/no-such-thing", {"version": 1}, "not provided by swarmshape"),
 ]

@@ -24,104 +24,139 @@ speaks that subset (the wire format is the plugin's public client, ``sbstudio/ap
 * ``POST operations/plan-smart-rth`` ``{version: 1, source, target, max_velocity_xy, max_velocity_z,
   max_acceleration, min_distance, rth_model}`` -> ``{version: 1, start_times, durations,
   inner_points}`` (:func:`~swarmshape.shows.plan_smart_rth`);
-* ``operations/render`` and ``multi-render`` (export), ``create-static-formation`` (SVG) and
-  everything else: status 400 with a ``detail`` saying what swarmshape does not provide, and why.
+* ``POST operations/render`` ``{input: {format: "json", data: show}, output: {format, mode?,
+  parameters?}}`` -> the ``.skyc`` (``application/octet-stream``) or zipped CSV
+  (``application/zip``); ``multi-render`` (``outputs: [...]``) -> a ZIP of them
+  (:func:`~swarmshape.serve.work.render`; the show is checked against its validation settings and
+  the verdict rides along: header ``X-Swarmshape-Show-Check``, and inside the .skyc);
+* ``POST operations/create-static-formation`` ``{version: 1, method: "svg", parameters}`` ->
+  ``{version: 1, points, colors}`` (:func:`~swarmshape.shows.svg_points`);
+* everything else: status 400 with a ``detail`` saying what swarmshape does not provide.
 
 Routes answer both at the root and under ``/api/v1/`` (the public server's prefix). Every
 malformed request gets status 400 and a one-line ``detail``: bodies are limited to
 ``MAX_BODY_BYTES`` (compressed and decompressed), point sets to ``MAX_POINTS`` (counted before
 anything is validated), coordinates to ``COORDINATE_BOUND_M``; numbers must be JSON numbers and
 a point given twice in one set is refused with both indices. Starlette is the framework (the
-ASGI core FastAPI is built on, kept by Encode; routing, thread pool and error handling without
-FastAPI's own 422 error format, which the plugin would not show) and uvicorn the server. The
-planning runs in Starlette's thread pool, so the event loop keeps answering.
+ASGI core FastAPI is built on, kept by Encode; routing and error handling without FastAPI's own 422
+error format, which the plugin would not show) and uvicorn the server. The event loop only reads
+bodies and answers queries: everything else (decompressing, parsing, computing:
+:func:`~swarmshape.serve.work.handle`) runs in a :class:`~swarmshape.serve.pool.WorkerPool` of
+processes when one is given (``swarmshape serve``), else in Starlette's thread pool.
+
+**Keys and the log.** With ``keys`` (:class:`~swarmshape.serve.auth.ApiKeys`) every request must
+carry a matching ``X-Skybrush-API-Key``, else status 403 and a one-line ``detail`` (the plugin shows
+400, 403 and 500 details; ``base.py``). A busy pool answers 500 with a ``detail`` and
+``Retry-After`` (never 413: the plugin shows that as the community server's licence limit; 503 and
+429 would be shown without the detail). ``log`` gets one line per request: time, client address,
+operation, points, status, seconds (never bodies or keys).
 
 **Version.** The plugin refuses servers older than 2.31.3 (``MINIMUM_BACKEND_VERSION``,
 ``sbstudio/api/constants.py``) and gates one feature on the version: from 2.43.0 its layered
 take-off calls ``operations/plan-takeoff`` (downwash minimised) instead of ``operations/decompose``
 (``plan_takeoff_with_api`` in ``sbstudio/plugin/operators/takeoff.py``). We serve both, so we report
-2.43.0, the lowest version with which the plugin uses every planning operation served here. No
-version says "no export": every server the plugin accepts renders, so ``render`` answers a 400
-that names what is missing, and ``queries/limits`` lists exactly the features served.
+2.43.0, the lowest version with which the plugin uses every planning operation served here; render
+(.skyc and CSV) and SVG formations are served too, validation plots (``plot``, a PDF) are not —
+no version says "no plots", so that output answers a 400 naming what is missing, and
+``queries/limits`` lists exactly the features and export formats served.
 """
 
 from __future__ import annotations
 
-import gzip
 import json
-import zlib
+import sys
+import time
 
-from pydantic import ValidationError
+from swarmshape.serve.auth import KEY_HEADER
+from swarmshape.serve.pool import Busy
+from swarmshape.serve.requests import COORDINATE_BOUND_M, MAX_POINTS
+from swarmshape.serve.work import (MAX_BODY_BYTES, MAX_RENDER_BYTES, OPERATIONS, BadRequest, body_limit, handle,
+                                   warm_up)
 
-from swarmshape.serve.requests import (COORDINATE_BOUND_M, MAX_POINTS, DecomposeRequest, MatchPointsRequest,
-                                       PlanLandingRequest, PlanSmartRTHRequest, PlanTakeoffRequest,
-                                       PlanTransitionRequest, check_sizes, one_line)
+__all__ = ["create_app", "run_server", "MAX_POINTS", "MAX_BODY_BYTES", "MAX_RENDER_BYTES", "API_VERSION",
+           "COORDINATE_BOUND_M", "FEATURES", "EXPORT_FORMATS", "BadRequest", "warm_up", "request_log_line"]
 
-__all__ = ["create_app", "run_server", "MAX_POINTS", "MAX_BODY_BYTES", "API_VERSION", "COORDINATE_BOUND_M",
-           "FEATURES", "BadRequest", "warm_up"]
-
-MAX_BODY_BYTES = 64 * 1024 * 1024
 #: What queries/version reports: the plugin's version gate for plan-takeoff (see the module docstring).
 API_VERSION = "2.43.0"
-FEATURES = ("match-points", "plan-transition", "plan-takeoff", "decompose", "plan-landing", "plan-smart-rth")
-NOT_PROVIDED = {
-    "render": "exporting (.skyc, CSV, plots) is not served yet",
-    "multi-render": "exporting (.skyc, CSV, plots) is not served yet",
-    "create-static-formation": "sampling SVG paths needs an SVG parser (such as svgpathtools), which swarmshape "
-                               "does not depend on",
-}
+FEATURES = ("match-points", "plan-transition", "plan-takeoff", "decompose", "plan-landing", "plan-smart-rth",
+            "render", "multi-render", "create-static-formation")
+EXPORT_FORMATS = ("skyc", "csv")
 
 
-class BadRequest(Exception):
-    """Answered with status 400 and ``{"detail": message}``."""
+def request_log_line(record: dict, as_json: bool) -> str:
+    """One operations-log line of ``record`` (time, client, method, operation, points, status, seconds)."""
+    if as_json:
+        return json.dumps(record, separators=(",", ":"))
+    return (f"{record['time']} {record['client']} {record['method']} {record['operation']} points={record['points']} "
+            f"status={record['status']} {record['seconds']:.3f}s")
 
 
-async def _json_body(request) -> dict:
-    body = b""
-    async for chunk in request.stream():
-        body += chunk
-        if len(body) > MAX_BODY_BYTES:
-            raise BadRequest(f"request body: larger than {MAX_BODY_BYTES} bytes")
-    if request.headers.get("content-encoding", "").lower() == "gzip":
+class _Guard:
+    """ASGI middleware: the API key (403) and the operations log."""
+
+    def __init__(self, app, keys, log, log_json):
+        self.app, self.keys, self.log, self.log_json = app, keys, log, log_json
+
+    async def __call__(self, scope, receive, send):
+        if scope["type"] != "http":
+            return await self.app(scope, receive, send)
+        begin = time.perf_counter()
+        status = [0]
+
+        async def sending(message):
+            if message["type"] == "http.response.start":
+                status[0] = message["status"]
+            await send(message)
+
         try:
-            inflater = zlib.decompressobj(wbits=16 + zlib.MAX_WBITS)
-            body = inflater.decompress(body, MAX_BODY_BYTES)
-            if inflater.unconsumed_tail:
-                raise BadRequest(f"request body: more than {MAX_BODY_BYTES} bytes once decompressed")
-        except (zlib.error, EOFError, gzip.BadGzipFile) as error:
-            raise BadRequest(f"request body: not valid gzip ({error})") from None
-    try:
-        data = json.loads(body)
-    except (UnicodeDecodeError, json.JSONDecodeError) as error:
-        raise BadRequest(f"request body: not valid JSON ({error.__class__.__name__}: {error})") from None
-    if not isinstance(data, dict):
-        raise BadRequest("request body: expected a JSON object")
-    return data
+            if self.keys is not None:
+                given = None
+                for name, value in scope.get("headers", ()):
+                    if name == KEY_HEADER.lower().encode():
+                        given = value.decode("latin-1")
+                if not self.keys.accepts(given):
+                    why = "missing" if given is None else "not accepted by this server"
+                    body = json.dumps({"detail": f"API key {why}: set this server's key in Skybrush Studio's "
+                                                 "preferences (API key), as its operator gave it to you"}).encode()
+                    await sending({"type": "http.response.start", "status": 403,
+                                   "headers": [(b"content-type", b"application/json"),
+                                               (b"content-length", str(len(body)).encode())]})
+                    await send({"type": "http.response.body", "body": body})
+                    return
+            await self.app(scope, receive, sending)
+        finally:
+            if self.log is not None:
+                client = scope.get("client") or ("-", 0)
+                record = {"time": time.strftime("%Y-%m-%dT%H:%M:%S", time.gmtime()) + "Z",
+                          "client": f"{client[0]}:{client[1]}", "method": scope.get("method", "-"),
+                          "operation": scope.get("path", "").removeprefix("/api/v1").lstrip("/") or "/",
+                          "points": scope.get("state", {}).get("points", 0), "status": status[0] or 500,
+                          "seconds": round(time.perf_counter() - begin, 4)}
+                try:
+                    self.log.write(request_log_line(record, self.log_json) + "\n")
+                    self.log.flush()
+                except (OSError, ValueError):
+                    pass
 
 
-def _parse(model, data):
-    try:
-        check_sizes(data)
-        return model.model_validate(data)
-    except ValueError as error:  # pydantic's ValidationError is one
-        raise BadRequest(one_line(error) if isinstance(error, ValidationError) else str(error)) from None
+def create_app(*, keys=None, pool=None, log=None, log_json: bool = False):
+    """The ASGI application (Starlette).
 
-
-def _points(values):
-    import numpy as np
-
-    return np.asarray(values, dtype=np.float64).reshape(-1, 3)
-
-
-def create_app():
-    """The ASGI application (Starlette)."""
+    Parameters
+    ----------
+    keys : ApiKeys, optional
+        Accepted API keys; None: no key needed.
+    pool : WorkerPool, optional
+        Where the operations run; None: Starlette's thread pool, in this process.
+    log : text stream, optional
+        The operations log (one line per request); None: no log.
+    log_json : bool
+        Log lines as JSON objects.
+    """
     from starlette.applications import Starlette
     from starlette.concurrency import run_in_threadpool
-    from starlette.responses import JSONResponse
+    from starlette.responses import JSONResponse, Response
     from starlette.routing import Route
-
-    from swarmshape.shows import (decompose_points, match_points, plan_landing, plan_smart_rth, plan_takeoff,
-                                  plan_transition)
 
     async def version(request):
         major, minor, patch = (int(p) for p in API_VERSION.split("."))
@@ -130,38 +165,40 @@ def create_app():
 
     async def limits(request):
         return JSONResponse({"num_drones": MAX_POINTS, "features": list(FEATURES),
-                             "coordinate_bound": COORDINATE_BOUND_M})
+                             "export_formats": list(EXPORT_FORMATS), "coordinate_bound": COORDINATE_BOUND_M,
+                             "max_body_bytes": MAX_BODY_BYTES, "max_render_body_bytes": MAX_RENDER_BYTES,
+                             "max_seconds": pool.max_seconds if pool is not None else None})
 
-    def operation(model, plan):
-        """A route: parse ``model`` from the body, run ``plan(body)`` in the thread pool, answer its wire form."""
+    async def _body(request, limit: int) -> bytes:
+        chunks, size = [], 0
+        async for chunk in request.stream():
+            size += len(chunk)
+            if size > limit:
+                raise BadRequest(f"request body: larger than {limit} bytes")
+            chunks.append(chunk)
+        return b"".join(chunks)
+
+    def operation(name):
         async def route(request):
-            body = _parse(model, await _json_body(request))
-            try:
-                result = await run_in_threadpool(plan, body)
-            except ValueError as error:
-                raise BadRequest(str(error)) from None
-            return JSONResponse(result.to_wire())
+            raw = await _body(request, body_limit(name))
+            encoding = request.headers.get("content-encoding", "")
+            if pool is None:
+                answer = await run_in_threadpool(handle, name, raw, encoding)
+            else:
+                try:
+                    answer = await pool.submit(name, raw, encoding)
+                except Busy:
+                    return JSONResponse({"detail": f"swarmshape serve is busy: {pool.workers} requests are running "
+                                                   f"and {pool.queue_size} waiting; try again in a few seconds"},
+                                        status_code=500, headers={"Retry-After": "5"})
+            request.scope.setdefault("state", {})["points"] = answer.points
+            return Response(answer.body, status_code=answer.status, media_type=answer.media_type,
+                            headers=answer.headers)
         return route
-
-    match = operation(MatchPointsRequest, lambda b: match_points(_points(b.source), _points(b.target), b.radius))
-    transition = operation(PlanTransitionRequest, lambda b: plan_transition(
-        _points(b.source), _points(b.target), max_velocity_xy=b.max_velocity_xy, max_velocity_z=b.max_velocity_z,
-        max_acceleration=b.max_acceleration, max_velocity_z_up=b.max_velocity_z_up,
-        matching_method=b.matching_method, transition_method=b.transition_method))
-    takeoff = operation(PlanTakeoffRequest, lambda b: plan_takeoff(_points(b.points), b.min_distance))
-    decompose = operation(DecomposeRequest, lambda b: decompose_points(_points(b.points), b.min_distance, b.method))
-    landing = operation(PlanLandingRequest, lambda b: plan_landing(
-        _points(b.points), b.min_distance, b.velocity, b.target_altitude, b.spindown_time))
-    rth = operation(PlanSmartRTHRequest, lambda b: plan_smart_rth(
-        _points(b.source), _points(b.target), max_velocity_xy_mps=b.max_velocity_xy,
-        max_velocity_z_mps=b.max_velocity_z, max_acceleration_mps2=b.max_acceleration, min_distance_m=b.min_distance,
-        rth_model=b.rth_model, matching=b.matching_method))
 
     async def not_provided(request):
         path = request.path_params.get("path", "") or request.url.path.lstrip("/")
-        name = path.rstrip("/").rsplit("/", 1)[-1]
-        why = f": {NOT_PROVIDED[name]}" if name in NOT_PROVIDED else ""
-        return JSONResponse({"detail": f"{path}: not provided by swarmshape serve{why} (it serves "
+        return JSONResponse({"detail": f"{path}: not provided by swarmshape serve (it serves "
                                        f"{', '.join(FEATURES)})"}, status_code=400)
 
     async def bad_request(request, error):
@@ -173,37 +210,34 @@ def create_app():
     routes = []
     for prefix in ("", "/api/v1"):
         routes += [Route(f"{prefix}/queries/version", version, methods=["GET"]),
-                   Route(f"{prefix}/queries/limits", limits, methods=["GET"]),
-                   Route(f"{prefix}/operations/match-points", match, methods=["POST"]),
-                   Route(f"{prefix}/operations/plan-transition", transition, methods=["POST"]),
-                   Route(f"{prefix}/operations/plan-takeoff", takeoff, methods=["POST"]),
-                   Route(f"{prefix}/operations/decompose", decompose, methods=["POST"]),
-                   Route(f"{prefix}/operations/plan-landing", landing, methods=["POST"]),
-                   Route(f"{prefix}/operations/plan-smart-rth", rth, methods=["POST"])]
+                   Route(f"{prefix}/queries/limits", limits, methods=["GET"])]
+        routes += [Route(f"{prefix}/operations/{name}", operation(name), methods=["POST"]) for name in OPERATIONS]
     routes.append(Route("/{path:path}", not_provided, methods=["GET", "POST", "PUT", "DELETE", "PATCH"]))
-    return Starlette(routes=routes, exception_handlers={BadRequest: bad_request, Exception: internal})
+    app = Starlette(routes=routes, exception_handlers={BadRequest: bad_request, Exception: internal})
+    return _Guard(app, keys, log, log_json) if keys is not None or log is not None else app
 
 
-def warm_up() -> None:
-    """Run every planner once on a few points, so that their compiled kernels are loaded (or built
-    and cached, the first time) before the first request."""
-    import numpy as np
+def run_server(host: str = "127.0.0.1", port: int = 8000, log_level: str = "warning", *, keys=None,
+               workers: int | None = None, queue: int | None = None, max_seconds: float = 600.0,
+               memory_mb: int | None = None, log_json: bool = False, on_ready=None) -> None:
+    """Serve until interrupted (loopback by default): ``workers`` processes (default: the cores),
+    ``queue`` waiting requests (default: twice the workers), ``max_seconds`` per request,
+    ``memory_mb`` per worker; the operations log on stderr. SIGHUP re-reads the key file."""
+    import os
+    import signal
 
-    from swarmshape.shows import decompose_points, plan_landing, plan_smart_rth, plan_takeoff, plan_transition
-
-    grid = np.array([[0.0, 0.0, 0.0], [2.0, 0.0, 0.0], [0.0, 2.0, 0.0], [2.0, 2.0, 0.0]])
-    sky = grid * 3.0 + [0.0, 0.0, 20.0]
-    plan_transition(grid, sky, max_velocity_xy=5.0, max_velocity_z=2.0, max_acceleration=3.0)
-    plan_takeoff(grid, 3.0)
-    decompose_points(grid, 3.0, "balanced")
-    plan_landing(sky, 3.0, 1.0)
-    plan_smart_rth(sky, grid * 2.0 + [0.0, 0.0, 5.0], max_velocity_xy_mps=4.0, max_velocity_z_mps=2.0,
-                   max_acceleration_mps2=3.0, min_distance_m=3.0)
-
-
-def run_server(host: str = "127.0.0.1", port: int = 8000, log_level: str = "warning") -> None:
-    """Serve until interrupted (loopback by default), the planners warmed up first."""
     import uvicorn
 
-    warm_up()
-    uvicorn.run(create_app(), host=host, port=port, log_level=log_level)
+    from swarmshape.serve.pool import WorkerPool
+
+    workers = workers or os.cpu_count() or 1
+    pool = WorkerPool(workers, 2 * workers if queue is None else queue, max_seconds, memory_mb).start()
+    if keys is not None and hasattr(signal, "SIGHUP"):
+        signal.signal(signal.SIGHUP, lambda *_: print(keys.reload(), file=sys.stderr, flush=True))
+    if on_ready is not None:
+        on_ready(pool)
+    try:
+        uvicorn.run(create_app(keys=keys, pool=pool, log=sys.stderr, log_json=log_json), host=host, port=port,
+                    log_level=log_level)
+    finally:
+        pool.close()

@@ -19,7 +19,7 @@ from pydantic import BaseModel, ConfigDict, Field, StrictStr, ValidationError
 
 __all__ = ["MAX_POINTS", "COORDINATE_BOUND_M", "POINT_FIELDS", "MatchPointsRequest", "PlanTransitionRequest",
            "DecomposeRequest", "PlanTakeoffRequest", "PlanLandingRequest", "PlanSmartRTHRequest", "check_sizes",
-           "one_line"]
+           "one_line", "StaticFormationRequest", "MAX_SVG_BYTES"]
 
 #: Most points in one set (``queries/limits`` reports it as ``num_drones``): the largest show
 #: flown had 22,580 drones.
@@ -95,6 +95,24 @@ class PlanSmartRTHRequest(_TwoSets):
     min_distance: Positive
     rth_model: StrictStr = "straight_line_with_neck"
     matching_method: Optional[StrictStr] = None
+
+
+#: Largest SVG source of ``create-static-formation``.
+MAX_SVG_BYTES = 8 * 1024 * 1024
+
+
+class SvgParameters(_Strict):
+    source: Annotated[StrictStr, Field(min_length=1, max_length=MAX_SVG_BYTES)]
+    n: Annotated[int, Field(strict=True, ge=1, le=MAX_POINTS)]
+    size: Positive = 100.0
+    angle: Annotated[float, Field(strict=True, allow_inf_nan=False, ge=0, le=180)] = 30.0
+
+
+class StaticFormationRequest(_Strict):
+    """``operations/create-static-formation``: ``{version: 1, method: "svg", parameters: {version: 1,
+    source, n, size, angle}}`` (``create_formation_from_svg`` in the plugin's client)."""
+    method: Literal["svg"] = "svg"
+    parameters: SvgParameters
 
 
 def check_sizes(data: dict) -> None:

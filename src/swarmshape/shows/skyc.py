@@ -50,7 +50,7 @@ from swarmshape.shows.keyframes import (Show, drone_names, flatten_frames, frame
 from swarmshape.shows.skybrush import ROLE_COLOURS
 from swarmshape.shows.skyc_text import skyc_bytes
 
-__all__ = ["fit_keypoints", "light_program", "write_skyc", "export_skyc", "SkycReport",
+__all__ = ["fit_keypoints", "light_program", "varuint", "write_skyc", "export_skyc", "SkycReport",
            "measure_deviation", "fit_samples", "ROUNDING_M", "RUN_SAMPLES"]
 
 ROUNDING_M = math.sqrt(3) * 0.0005  # positions and control points rounded to 1 mm: the curve moves at most this
@@ -225,7 +225,8 @@ def measure_deviation(offsets, time_s, position_m, velocity_mps, show: Show) -> 
                           *show.arrays()))
 
 
-def _varuint(value: int) -> bytes:
+def varuint(value: int) -> bytes:
+    """``value`` (>= 0) as the LED bytecode's variable-length unsigned integer, 7 bits a byte."""
     out = bytearray()
     while True:
         byte, value = value & 0x7F, value >> 7
@@ -254,9 +255,9 @@ def light_program(times_s, colours, end_s: float) -> str:
     program = bytearray()
     ticks = np.round(np.append(np.asarray(times_s, float), end_s) * TICKS_PER_S).astype(np.int64)
     if ticks[0] > 0:
-        program += b"\x02" + _varuint(int(ticks[0]))  # sleep until the first colour
+        program += b"\x02" + varuint(int(ticks[0]))  # sleep until the first colour
     for k, colour in enumerate(colours):
-        program += bytes([0x04, *(int(c) for c in colour)]) + _varuint(int(max(ticks[k + 1] - ticks[k], 0)))
+        program += bytes([0x04, *(int(c) for c in colour)]) + varuint(int(max(ticks[k + 1] - ticks[k], 0)))
     program.append(0x00)
     return base64.b64encode(bytes(program)).decode("ascii")
 

@@ -1,0 +1,173 @@
+"""`swarmshape serve` beyond one laptop: API keys, the bind refusal, worker processes with a time budget and a
+bounded queue, and the operations log — through requests built as the plugin's client builds them
+(``sbstudio/api/base.py``: gzip JSON POSTs, the key in ``X-Skybrush-API-Key``)."""
+
+import gzip
+import io
+import json
+import socket
+import threading
+import time
+import urllib.error
+import urllib.request
+
+import numpy as np
+import pytest
+
+from swarmshape.cli import main
+from swarmshape.serve import ApiKeys, KeyFileError, WorkerPool, create_app, read_key_file
+
+
+def start(app):
+    import uvicorn
+
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        port = probe.getsockname()[1]
+    instance = uvicorn.Server(uvicorn.Config(app, host="127.0.0.1", port=port, log_level="error"))
+    thread = threading.Thread(target=instance.run, daemon=True)
+    thread.start()
+    deadline = time.time() + 30
+    while not instance.started and time.time() < deadline:
+        time.sleep(0.05)
+    return instance, thread, f"http://127.0.0.1:{port}/api/v1/"
+
+
+def call(root, path, data=None, key=None):
+    """The plugin's ``_send_request``: JSON gzip-compressed, the API key header when one is set."""
+    headers, body = {}, None
+    if data is not None:
+        body = gzip.compress(json.dumps(data).encode())
+        headers = {"Content-Type": "application/json", "Content-Encoding": "gzip"}
+    if key is not None:
+        headers["X-Skybrush-API-Key"] = key
+    request = urllib.request.Request(root + path, data=body, headers=headers, method="POST" if body else "GET")
+    try:
+        with urllib.request.urlopen(request, timeout=120) as response:
+            return response.status, response.headers, json.load(response)
+    except urllib.error.HTTPError as error:
+        return error.status, error.headers, json.loads(error.read().decode())
+
+
+@pytest.fixture(scope="module")
+def keyed(tmp_path_factory):
+    path = tmp_path_factory.mktemp("keys") / "keys.txt"
+    path.write_text("# studio keys\nalpha-1.key_A\n\n  beta-2   # the second designer\n")
+    log = io.StringIO()
+    instance, thread, root = start(create_app(keys=ApiKeys(path), log=log))
+    yield root, log, path
+    instance.should_exit = True
+    thread.join(10)
+
+
+def test_key_file_rules(tmp_path):
+    (tmp_path / "k").write_text("one # c\n#only a comment\ntwo.2\n")
+    assert read_key_file(tmp_path / "k") == (b"one", b"two.2")
+    for text, message in (("", "holds no key"), ("# nothing\n", "holds no key"), ("good\nbad key!\n", "line 2")):
+        (tmp_path / "k").write_text(text)
+        with pytest.raises(KeyFileError, match=message):
+            read_key_file(tmp_path / "k")
+    with pytest.raises(KeyFileError, match="no such file"):
+        read_key_file(tmp_path / "missing")
+
+
+MATCH = {"version": 1, "source": [[0, 0, 0], [5, 0, 0]], "target": [[0, 5, 0], [5, 5, 0]]}
+
+
+def test_missing_wrong_and_right_keys(keyed):
+    root, log, _ = keyed
+    status, _, answer = call(root, "queries/version")
+    assert status == 403 and answer["detail"].startswith("API key missing") and "\n" not in answer["detail"]
+    status, _, answer = call(root, "operations/match-points", MATCH, key="alpha-1.key_B")
+    assert status == 403 and answer["detail"].startswith("API key not accepted")
+    assert call(root, "queries/version", key="alpha-1.key_A")[0] == 200
+    status, _, answer = call(root, "operations/match-points", MATCH, key="beta-2")
+    assert status == 200 and answer["mapping"] == [0, 1]
+    lines = log.getvalue().splitlines()
+    assert len(lines) == 4 and "operations/match-points points=2 status=200" in lines[-1]
+    assert " status=403 " in lines[0] and not any("alpha" in line or "beta" in line for line in lines)
+
+
+def test_sighup_reload_keeps_the_old_keys_when_the_file_goes_bad(keyed):
+    root, _, path = keyed
+    keys = ApiKeys(path)
+    path.write_text("gamma\n")
+    assert "1 API keys loaded" in keys.reload() and keys.accepts("gamma") and not keys.accepts("beta-2")
+    path.write_text("bad key\n")
+    assert "not reloaded" in keys.reload() and keys.accepts("gamma")
+    path.write_text("# studio keys\nalpha-1.key_A\n\n  beta-2   # the second designer\n")
+
+
+@pytest.mark.parametrize("argv,message", [
+    (["serve", "--host", "0.0.0.0"], "serving beyond loopback needs API keys: --api-key-file PATH"),
+    (["serve", "--host", "192.168.1.20", "--port", "8123"], "--no-auth"),
+])
+def test_binding_beyond_loopback_without_keys_is_refused(argv, message, capsys, monkeypatch):
+    import swarmshape.serve as serve
+
+    monkeypatch.setattr(serve, "run_server", lambda *a, **k: pytest.fail("nothing may be served"))
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert message in err and len(err.splitlines()) == 1
+
+
+@pytest.mark.parametrize("text,message", [(None, "no such file"), ("", "holds no key"), ("ok\nnot ok\n", "line 2")])
+def test_a_bad_key_file_is_one_line_and_exit_2(tmp_path, capsys, monkeypatch, text, message):
+    import swarmshape.serve as serve
+
+    monkeypatch.setattr(serve, "run_server", lambda *a, **k: pytest.fail("nothing may be served"))
+    if text is not None:
+        (tmp_path / "keys").write_text(text)
+    assert main(["serve", "--host", "0.0.0.0", "--api-key-file", str(tmp_path / "keys")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert message in err and len(err.splitlines()) == 1
+
+
+@pytest.fixture(scope="module")
+def pooled():
+    pool = WorkerPool(1, 1, max_seconds=2.0, memory_mb=4096).start()
+    log = io.StringIO()
+    instance, thread, root = start(create_app(pool=pool, log=log, log_json=True))
+    yield root, pool, log
+    instance.should_exit = True
+    thread.join(10)
+    pool.close()
+
+
+def heavy():
+    rng = np.random.default_rng(0)
+    return {"version": 1, "source": rng.uniform(0, 300, (16000, 3)).tolist(),
+            "target": rng.uniform(0, 300, (16000, 3)).tolist()}
+
+
+def test_over_budget_is_ended_and_the_next_request_is_served(pooled):
+    root, pool, log = pooled
+    restarts = pool.restarts
+    begin = time.perf_counter()
+    status, _, answer = call(root, "operations/match-points", heavy())
+    assert status == 500 and "stopped after 2 s" in answer["detail"] and time.perf_counter() - begin < 10
+    assert pool.restarts == restarts + 1
+    status, _, answer = call(root, "operations/match-points", MATCH)
+    assert status == 200 and answer["mapping"] == [0, 1]
+    record = json.loads(log.getvalue().splitlines()[-1])
+    assert record["operation"] == "operations/match-points" and record["status"] == 200 and record["points"] == 2
+
+
+def test_a_full_queue_answers_busy_at_once(pooled):
+    root, _, _ = pooled
+    answers = {}
+    slow = threading.Thread(target=lambda: answers.setdefault("slow", call(root, "operations/match-points", heavy())))
+    slow.start()
+    time.sleep(1.0)  # the heavy one runs
+    waiting = threading.Thread(target=lambda: answers.setdefault("waiting", call(root, "operations/match-points",
+                                                                                 MATCH)))
+    waiting.start()
+    time.sleep(0.3)  # ... and the small one waits: the queue (1) is full
+    begin = time.perf_counter()
+    status, headers, answer = call(root, "operations/match-points", MATCH)
+    assert time.perf_counter() - begin < 0.5
+    assert status == 500 and answer["detail"].startswith("swarmshape serve is busy") and headers["Retry-After"] == "5"
+    assert call(root, "queries/version")[0] == 200  # queries never wait
+    slow.join(60)
+    waiting.join(60)
+    assert answers["slow"][0] == 500 and answers["waiting"][0] == 200 and answers["waiting"][2]["mapping"] == [0, 1]
