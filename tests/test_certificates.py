@@ -157,6 +157,19 @@ def test_a_dual_shift_does_not_let_a_random_permutation_pass(objective, seed, sh
     assert not verify(cost_matrix(positions, slots, objective), shifted)
 
 
+@pytest.mark.parametrize("shift", [1e19, -1e19, 1e25])
+@pytest.mark.parametrize("objective", ["sum", "sum_squared"])
+def test_a_shift_beyond_what_float64_can_resolve_is_rejected(objective, shift):
+    """Duals so large that ``u + v`` rounds by more than the costs' tolerance cannot certify
+    anything: the certificates refuse them rather than compare rounding noise."""
+    positions, slots, result = show_result(objective)
+    permutation = np.random.default_rng(7).permutation(result.slot_of.size)
+    shifted = replace(with_cost(result, positions, slots, permutation), drone_duals=result.drone_duals + shift,
+                      slot_duals=result.slot_duals - shift)
+    assert not verify_points(positions, slots, shifted)
+    assert not verify(cost_matrix(positions, slots, objective), shifted)
+
+
 @settings(max_examples=10, deadline=None)
 @given(objective=st.sampled_from(["sum", "sum_squared"]), shift=st.floats(-1e4, 1e4))
 def test_a_modest_dual_shift_of_the_optimum_still_verifies(objective, shift):

@@ -336,3 +336,20 @@ def test_bad_input_is_one_line_naming_the_field(build, field):
         build()
     message = str(error.value)
     assert message.startswith(field + ":") and "\n" not in message
+
+
+def test_one_thread_and_the_pool_fly_the_same_drones_bit_for_bit():
+    """200 drones go through the single-thread kernel, 300 through the parallel one: the 200 shared
+    drones end identical (each drone's flight depends on its own state only)."""
+    rng = np.random.default_rng(3)
+    vehicle = Quadrotor(VEHICLE, GeometricController.for_vehicle(VEHICLE), control_period_s=0.1)
+    many = vehicle.hover_state(rng.normal(0.0, 50.0, (300, 3)))
+    many.velocity[:] = rng.normal(0.0, 3.0, (300, 3))
+    few = QuadrotorState(0.0, *(np.ascontiguousarray(a[:200]) for a in (many.position, many.velocity,
+                                                                        many.quaternion, many.body_rates,
+                                                                        many.rotor_speeds)))
+    command = rng.normal(0.0, 4.0, (300, 3))
+    flown_many, _ = vehicle.step(many, command, np.zeros(300), 0.1)
+    flown_few, _ = vehicle.step(few, command[:200], np.zeros(200), 0.1)
+    for name in ("position", "velocity", "quaternion", "body_rates", "rotor_speeds"):
+        np.testing.assert_array_equal(getattr(flown_few, name), getattr(flown_many, name)[:200])

@@ -174,3 +174,25 @@ def test_bad_input_is_still_exit_2_before_anything_runs(tmp_path, capsys):
     missing = tmp_path / "missing.csv"
     assert _run(out, "stream", "--set", "formations.v.shape='csv'", "--set", f"formations.v.path='{missing}'") == 2
     assert "formations.v.path" in capsys.readouterr().err
+
+
+def test_a_ctrl_c_whose_exception_is_swallowed_still_stops_the_run(tmp_path, monkeypatch):
+    """Python drops an exception raised while it runs a weakref callback or ``__del__``: the loop
+    must still stop, at its next step, and say it was interrupted."""
+    real_update = MatchingPolicy.update
+    sent = []
+
+    def update(self, t, *args, **kwargs):
+        if t >= 2.0 - 1e-9 and not sent:
+            sent.append(t)
+            try:
+                _interrupt()
+            except KeyboardInterrupt:
+                pass  # swallowed, as in a __del__
+        return real_update(self, t, *args, **kwargs)
+
+    monkeypatch.setattr(MatchingPolicy, "update", update)
+    out = tmp_path / "run"
+    assert _run(out, "memory") == 130
+    summary = _summary(out)
+    assert summary["completed"] is False and summary["stop_reason"].startswith("interrupted at t = 2.0")

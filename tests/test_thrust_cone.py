@@ -91,6 +91,10 @@ def test_an_a_max_beyond_the_cone_is_said_once(tmp_path, capsys):
     assert vehicle_notes(resolve_scenario("exp1", ["dynamics.thrust_cone=false"])) == []
     assert vehicle_notes(resolve_scenario("exp1", ["vehicle.max_accel_mps2=5", "leader.max_accel_mps2=5"])) == []
     assert vehicle_notes(resolve_scenario("show16k")) == []
+    drag = vehicle_notes(resolve_scenario("exp2", ["dynamics.model=quadrotor"]))
+    assert len(drag) == 3 and "about 33 m/s" in drag[2] and "200 m/s" in drag[2]  # g tan 45° / 0.3
+    assert len(vehicle_notes(resolve_scenario("exp2", ["dynamics.model=quadrotor", "dynamics.rotor_drag_per_s=0"]))) == 2
+    assert vehicle_notes(resolve_scenario("show16k", ["dynamics.model=quadrotor"])) == []  # 12 m/s: it can
     assert main(["run", "exp1", "--out", str(tmp_path), "--quiet", "--no-figures"] + [f"--set={o}" for o in SHORT]) == 0
     err = capsys.readouterr().err
     assert err.count("beyond the thrust cone") == 1 and "control laws plan with 7.8 m/s²" in err

@@ -54,7 +54,7 @@ class VehicleConfig(_Model):
     # the thrust cone (swarmshape.sim.dynamics.point_mass.ThrustCone): what a thrust-only vehicle can fly
     max_tilt_deg: Annotated[float, Field(gt=0, lt=90, allow_inf_nan=False)] = 45.0  # deg from vertical
     #: m/s²: the least thrust per unit mass along z (idling rotors); a drone sinks at most at g minus this
-    min_specific_thrust_mps2: NonNegative = 2.0
+    min_specific_thrust_mps2: Positive = 2.0
 
     @model_validator(mode="after")
     def _rotors_hold_it_up(self):
@@ -247,6 +247,9 @@ class Scenario(_Model):
         dt = info.data.get("dt_s")
         if dt is not None and value < dt * (1 - 1e-9):
             raise ValueError(f"must be >= dt_s ({dt})")
+        if dt is not None and abs(value / dt - round(value / dt)) > 1e-6:
+            raise ValueError(f"must be a whole number of dt_s steps ({dt} s), got {value} s "
+                             f"({value / dt:.4g} steps)")
         return value
 
     @model_validator(mode="after")

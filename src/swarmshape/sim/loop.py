@@ -211,6 +211,8 @@ def simulate(scenario: Scenario, *, progress=None, recorder=None, record: str = 
         try:
             interrupts.arm()
             for k in range(n_steps + 1):
+                if interrupts.requested:  # its KeyboardInterrupt was swallowed somewhere: stop now
+                    raise KeyboardInterrupt
                 t = k * dt
                 if run.fleet.leader_kinematic:
                     p_leader, v_leader, a_leader = setup.plan.state(t)
@@ -277,6 +279,8 @@ class _Interrupts:
 
     def __init__(self):
         self.armed, self.held, self.previous = False, 0, None
+        self.requested = False  # a Ctrl-C stopped the run; checked every step, since Python swallows an
+        # exception raised while it runs a weakref callback or __del__ (the raise is then lost)
 
     def __enter__(self):
         if threading.current_thread() is threading.main_thread():
@@ -290,7 +294,7 @@ class _Interrupts:
 
     def _handle(self, signum, frame):
         if self.armed:
-            self.armed = False
+            self.armed, self.requested = False, True
             raise KeyboardInterrupt
         self.held += 1
 

@@ -15,8 +15,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from swarmshape.model import LeaderPlan, Scenario, custom_formation, heading_yaw, make_formation, plan_leader, \
-    slot_positions
+from swarmshape.model import GRAVITY_MPS2, LeaderPlan, Scenario, custom_formation, heading_yaw, make_formation, \
+    plan_leader, slot_positions
 from swarmshape.safety import PARKING_SPACING, SafetyLimits, parking_offsets
 from swarmshape.sim.actuators import QuadrotorParams
 from swarmshape.sim.control import BrakingGains, VehicleParams
@@ -182,4 +182,13 @@ def vehicle_notes(scenario: Scenario) -> list[str]:
     if scenario.leader.max_accel_mps2 > law_limit and not hovering:
         notes.append(f"leader.max_accel_mps2 = {scenario.leader.max_accel_mps2:g} m/s² is more than the followers "
                      f"can fly ({law_limit:.1f} m/s²): they fall behind their slots while the leader accelerates")
+    drag = scenario.dynamics.rotor_drag_per_s if scenario.dynamics.model == "quadrotor" else 0.0
+    if drag > 0:
+        top = GRAVITY_MPS2 * math.tan(math.radians(scenario.vehicle.max_tilt_deg)) / drag
+        fastest = max(scenario.leader.start_speed_mps, scenario.leader.target_speed_mps)
+        if fastest > top:
+            notes.append(f"dynamics.rotor_drag_per_s = {drag:g} /s holds a quadrotor within {scenario.vehicle.max_tilt_deg:g} "
+                         f"deg of tilt to about {top:.0f} m/s in level flight (g tan(tilt) / drag), and the leader flies "
+                         f"{fastest:g} m/s: the followers fall behind for good (rotor_drag_per_s = 0 for the paper's "
+                         "drag-free vehicle)")
     return notes

@@ -37,12 +37,15 @@ import numpy as np
 
 from swarmshape.sim.dynamics.attitude_control import GeometricController
 from swarmshape.sim.dynamics.quadrotor_params import RigidQuadrotorParams
-from swarmshape.sim.dynamics.rigid_body import LANES, fly_block, fly_kernel, integrate_block, integrate_kernel
+from swarmshape.sim.dynamics.rigid_body import LANES, fly_block, fly_kernel, fly_serial, integrate_block, integrate_kernel
 
 __all__ = ["QuadrotorState", "QuadrotorAchieved", "Quadrotor", "integrate", "DEFAULT_INNER_STEP_S"]
 
 #: Inner step of controller, mixer and integrator, s (250 Hz). See the module docstring.
 DEFAULT_INNER_STEP_S = 0.004
+#: Up to this many drones one thread flies them all: a few blocks gain little from a second core and
+#: lose up to 100x when it is busy (measured at 120 drones: 0.12 ms a step on one thread, 3-11 ms on two).
+SERIAL_DRONES = 256
 
 
 # --- state, results, vehicle -----------------------------------------------------------------
@@ -218,6 +221,8 @@ class Quadrotor:
                      self.integration_substeps, achieved_accel, cut, thrust, tilt, saturated)
         if n <= LANES:  # one block: no thread pool to wake
             fly_block(0, n, *arguments)
+        elif n <= SERIAL_DRONES:
+            fly_serial(*arguments)
         else:
             fly_kernel(*arguments)
         new_state = QuadrotorState(state.t + steps * self.inner_step_s, new.position, new.velocity,

@@ -19,7 +19,7 @@ from swarmshape.sim.dynamics.quadrotor_params import (
     P_INVERSE_INERTIA, P_MASS, P_MAX_ROTOR_SPEED, P_MIN_ROTOR_SPEED, P_MOTOR_TIME_CONSTANT, P_ROTOR_DIRECTION,
     P_ROTOR_DRAG, P_ROTOR_POSITION, P_THRUST_COEFFICIENT, P_TRANSLATIONAL_LIFT)
 
-__all__ = ["LANES", "STATE_ROWS", "fly_block", "fly_kernel", "integrate_block", "integrate_kernel"]
+__all__ = ["LANES", "STATE_ROWS", "fly_block", "fly_kernel", "fly_serial", "integrate_block", "integrate_kernel"]
 
 
 # --- the model over a block of LANES drones ------------------------------------------------------
@@ -239,6 +239,18 @@ def integrate_kernel(position, velocity, quaternion, body_rates, rotor_speeds, c
         start = block * LANES
         integrate_block(start, min(LANES, n - start), position, velocity, quaternion, body_rates, rotor_speeds,
                          command, wind, pv, h, steps)
+
+
+@njit(**KERNEL_OPTIONS)
+def fly_serial(position, velocity, quaternion, body_rates, rotor_speeds, accel, yaw, wind, pv, gv, h, steps,
+               substeps, achieved_accel, cut, thrust, tilt, saturated):
+    """:func:`fly_kernel` on the calling thread: for a few blocks, where waking a thread pool
+    costs more than it gives (and, with the other core busy, up to 100x more)."""
+    n = position.shape[0]
+    for block in range((n + LANES - 1) // LANES):
+        start = block * LANES
+        fly_block(start, min(LANES, n - start), position, velocity, quaternion, body_rates, rotor_speeds, accel,
+                   yaw, wind, pv, gv, h, steps, substeps, achieved_accel, cut, thrust, tilt, saturated)
 
 
 @njit(parallel=True, **KERNEL_OPTIONS)
