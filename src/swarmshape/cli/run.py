@@ -49,8 +49,13 @@ def summary_table(summary: dict) -> str:
     rows.append(("rotors", f"max {actuators['max_rotor_speed_radps']:.0f} rad/s, saturated "
                            f"{100 * actuators['saturated_fraction']:.2f} % of drone-steps, "
                            f"max tilt {actuators['max_tilt_deg']:.1f} deg"))
-    rows.append(("thrust cone", f"cut {100 * actuators['cut_fraction']:.2f} % of drone-steps, by up to "
-                                f"{actuators['max_cut_mps2']:.1f} m/s² (mean {actuators['mean_cut_mps2']:.2f})"))
+    if actuators.get("cut_measures") == "flown":  # a rigid body: what flew also differs by drag and lag
+        rows.append(("thrust cone", f"cut {100 * actuators['cut_fraction']:.2f} % of drone-steps; flown differs from "
+                                    f"commanded by up to {actuators['max_cut_mps2']:.1f} m/s² there (mean "
+                                    f"{actuators['mean_cut_mps2']:.2f}; drag and attitude lag included)"))
+    else:
+        rows.append(("thrust cone", f"cut {100 * actuators['cut_fraction']:.2f} % of drone-steps, by up to "
+                                    f"{actuators['max_cut_mps2']:.1f} m/s² (mean {actuators['mean_cut_mps2']:.2f})"))
     rows.append(("wall time", f"{summary['wall_time_s']:.2f} s for {summary['duration_s']:g} s simulated"))
     width = max(len(k) for k, _ in rows)
     return "\n".join(f"  {k:<{width}}  {v}" for k, v in rows)

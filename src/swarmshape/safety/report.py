@@ -61,9 +61,11 @@ def format_safety(summary: dict) -> str:
                   f"  max tilt          {actuators['max_tilt_deg']:.1f} deg (drone {actuators['max_tilt_drone']} at "
                   f"t = {_fmt(actuators['max_tilt_at_s'], 's')})"]
         if "cut_fraction" in actuators:
+            change = ("flown minus commanded (drag and attitude lag included)"
+                      if actuators.get("cut_measures") == "flown" else "cut")
             lines.append(f"  commands cut      {100 * actuators['cut_fraction']:.2f} % of drone-steps by the thrust cone "
-                         f"({actuators['cut_drone_steps']}), mean {actuators['mean_cut_mps2']:.2f} m/s², largest "
-                         f"{actuators['max_cut_mps2']:.2f} m/s² (drone {actuators['max_cut_drone']} at "
+                         f"({actuators['cut_drone_steps']}); {change}: mean {actuators['mean_cut_mps2']:.2f} m/s², "
+                         f"largest {actuators['max_cut_mps2']:.2f} m/s² (drone {actuators['max_cut_drone']} at "
                          f"t = {_fmt(actuators['max_cut_at_s'], 's')})")
     for plan in summary.get("transitions", []):
         lines.append(f"safe transition at {plan['at_s']:.2f} s: {plan['route']}, {plan['duration_s']:.1f} s, CAPT "

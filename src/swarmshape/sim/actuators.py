@@ -115,6 +115,7 @@ class ActuatorLog:
         self.fastest = (0.0, float("nan"), -1)  # rad/s, s, drone
         self.steepest = (0.0, float("nan"), -1)  # rad, s, drone
         self.largest_cut = (0.0, None, -1)  # m/s², s (None: nothing cut), drone
+        self.flown = False  # True once a rigid-body model reported what it flew (measured)
 
     def update(self, t: float, command: np.ndarray, achieved, yaw_rad: float, flying: np.ndarray, measured=None):
         """One control step: ``command`` (N, 3) m/s² as the law asked, ``achieved``
@@ -130,6 +131,7 @@ class ActuatorLog:
         else:
             omega, tilt = measured[0][ids], measured[1][ids]
             saturated = np.zeros(ids.size, dtype=bool)
+            self.flown = True
         fastest = omega.max(axis=1)
         self.rotor_speed_max[ids] = fastest
         self.drone_steps += ids.size
@@ -156,6 +158,9 @@ class ActuatorLog:
             "mean_cut_mps2": self.cut_total_mps2 / self.cut_steps if self.cut_steps else 0.0,
             "max_cut_mps2": self.largest_cut[0], "max_cut_at_s": self.largest_cut[1],
             "max_cut_drone": self.largest_cut[2],
+            # "cone": the change is the cone's cut; "flown": a rigid body's |commanded - flown|, which
+            # also holds its drag and its attitude and motor lag (the fraction still counts cone cuts)
+            "cut_measures": "flown" if self.flown else "cone",
         }
 
 
