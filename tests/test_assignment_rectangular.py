@@ -104,7 +104,7 @@ def test_held_nearest_is_the_exact_nearest_slot(seed, noise, shift):
     points = slots[held] + rng.normal(0, noise, (250, 3))
     points[:5] += 30.0  # a few drones far from their slot: the tree answers those
     import swarmshape.assignment.sparse.keeping as keeping
-    keeping._LAST = _LastNeighbours()
+    keeping.LAST_NEIGHBOURS = _LastNeighbours()
     held_nearest(points, slots, held, 3)  # caches the lists for these slots
     moved = slots + rng.uniform(-1, 1, slots.shape) * shift / np.sqrt(3)
     best, value = held_nearest(points, moved, held, 3)

@@ -15,9 +15,10 @@ verify_points
 From ``SPARSE_MIN_DRONES`` drones or slots on, problems are solved on a sparse candidate graph
 and certified over all pairs, so 16,000 drones need no 16,000 × 16,000 matrix: square ``sum`` /
 ``sum_squared`` (:mod:`.sparse.scale`), rectangular ones and slot priorities
-(:mod:`.sparse.rectangular`), ``bottleneck`` (:mod:`.sparse.bottleneck`); warm formation keeping
-uses :mod:`.sparse.keeping`. Forbidden pairs and the paper's transform use the dense matrix
-(:mod:`.dense`).
+(:mod:`.sparse.rectangular`), ``bottleneck`` (:mod:`.sparse.bottleneck`); warm formation keeping,
+every objective, uses :mod:`.sparse.keeping` (and :mod:`.sparse.bottleneck_warm`), and a
+matching without duals starts a solve through :mod:`.start`. Forbidden pairs and the paper's
+transform use the dense matrix (:mod:`.dense`).
 cost_matrix
     The cost matrix an objective minimises.
 validate_points

@@ -8,7 +8,9 @@ import numpy as np
 
 from swarmshape.assignment.costs import Objective, Transform, centred_terms, cost_matrix, paper_weights
 from swarmshape.assignment.dense import InfeasibleError, bottleneck_threshold, solve_cold, solve_oriented
-from swarmshape.assignment.sparse import extended_state, solve_bottleneck_points, solve_geometric, solve_rectangular
+from swarmshape.assignment.start import matching_start
+from swarmshape.assignment.sparse import (extended_state, keeping_nearest, pair_lengths, solve_bottleneck_points,
+                                         solve_bottleneck_warm, solve_geometric, solve_rectangular)
 
 __all__ = ["Assignment", "assign", "validate_points", "SPARSE_MIN_DRONES"]
 
@@ -17,8 +19,10 @@ __all__ = ["Assignment", "assign", "validate_points", "SPARSE_MIN_DRONES"]
 #: ``assign`` solves on a sparse candidate graph with an all-pairs certificate instead of the
 #: dense matrix: measured crossover, see ``benchmarks/bench_scale.py``.
 SPARSE_MIN_DRONES = 1000
-#: Warm starts of the ``sum`` objective stay dense up to this size: without the 4-D query the sparse
-#: certificate needs more rounds, and the dense warm start is faster below it (measured).
+#: Warm starts of the ``sum`` objective stay dense up to this size unless they keep a formation
+#: (square, almost every drone on its nearest slot: :func:`.sparse.keeping_nearest`, 0.3 ms against
+#: 8 ms dense at 1,000 drones): far from their slots the sparse certificate needs more rounds, and
+#: the dense warm start is faster below it (measured).
 SPARSE_WARM_DISTANCE_MIN = 3000
 
 
@@ -130,7 +134,7 @@ def _priority_solve(cost, priority):
 
 def assign(positions, slots, *, objective: Objective | str = Objective.SUM,
            transform: Transform | str = Transform.EXACT, forbidden=None, slot_priority=None,
-           warm_start: Assignment | None = None) -> Assignment:
+           warm_start: Assignment | None = None, initial_matching=None) -> Assignment:
     """Match drones to formation slots at minimum cost (the paper's Steps 2–7).
 
     Parameters
@@ -153,8 +157,16 @@ def assign(positions, slots, *, objective: Objective | str = Objective.SUM,
     warm_start : Assignment, optional
         A previous result for the same N and M (typically the last control step): its duals and
         matching are reused and only pairs that are no longer tight are re-augmented. The result
-        is exact. Ignored for ``bottleneck`` and ``paper`` solves, and for ``slot_priority`` solves
-        below ``SPARSE_MIN_DRONES`` (above it, a sparse result with the same priorities is used).
+        is exact. For ``bottleneck`` (square, from ``SPARSE_MIN_DRONES``) its matching bounds the
+        new bottleneck and the search runs on the pairs shorter than that bound only
+        (:mod:`.sparse.bottleneck_warm`; drones far from their slots are solved cold). Ignored for
+        ``paper`` solves, for the dense ``bottleneck``, and for ``slot_priority`` solves below
+        ``SPARSE_MIN_DRONES`` (above it, a sparse result with the same priorities is used).
+    initial_matching : (N,) array_like of int, optional
+        Instead of ``warm_start``: a matching decided elsewhere (slot of each drone, -1 for a
+        spare drone), e.g. a planned transition's final slots, to start from with natural labels
+        (:mod:`.start`). The result is exact whatever the matching; near the optimum (drones on
+        their slots) it costs what a warm start costs. Ignored where a warm start is.
 
     Returns
     -------
@@ -167,7 +179,8 @@ def assign(positions, slots, *, objective: Objective | str = Objective.SUM,
     Raises
     ------
     ValueError
-        A bad shape, a non-finite coordinate (naming the drone or slot), a bad option, or no
+        A bad shape, a non-finite coordinate (naming the drone or slot), a bad option, an
+        ``initial_matching`` that is not a matching (or given with ``warm_start``), or no
         assignment that respects ``forbidden``.
     """
     positions = validate_points(positions, "positions", "drone")
@@ -183,18 +196,30 @@ def assign(positions, slots, *, objective: Objective | str = Objective.SUM,
             raise ValueError(f"forbidden: expected a bool array of shape ({n}, {m}), got "
                              f"{forbidden.dtype} {forbidden.shape}")
     priority = _validate_priority(slot_priority, m)
+    if initial_matching is not None:
+        if warm_start is not None:
+            raise ValueError("initial_matching: give it or warm_start, not both")
+        slot_of, drone_labels, slot_labels, solver_labels = matching_start(initial_matching, slots, objective, n, m)
+        warm_start = Assignment(slot_of=slot_of, cost=np.nan, objective=objective, transform=transform,
+                                drone_duals=drone_labels, slot_duals=slot_labels, total_distance_m=np.nan,
+                                max_distance_m=np.nan, n_reaugmented=0, n_slots=m, solver_slot_duals=solver_labels,
+                                method="sparse" if max(n, m) >= SPARSE_MIN_DRONES else "dense")
     warm = _usable_warm_start(warm_start, n, m, objective, transform, priority)
-    sparse_size = max(n, m) >= SPARSE_MIN_DRONES and (warm is None or objective is Objective.SUM_SQUARED
-                                              or n >= SPARSE_WARM_DISTANCE_MIN)
+    nearest = None  # a formation kept on distances below SPARSE_WARM_DISTANCE_MIN: its nearest slots
+    if (warm is not None and objective is Objective.SUM and n == m and SPARSE_MIN_DRONES <= n < SPARSE_WARM_DISTANCE_MIN
+            and warm.method == "sparse" and forbidden is None and priority is None):
+        nearest = keeping_nearest(positions, slots, warm.slot_of)
+    sparse_size = max(n, m) >= SPARSE_MIN_DRONES and (warm is None or objective is not Objective.SUM
+                                                      or n >= SPARSE_WARM_DISTANCE_MIN or nearest is not None)
     by_priority = priority is not None and n < m
     if sparse_size and forbidden is None and transform is Transform.EXACT:
         if by_priority:
             if objective is not Objective.BOTTLENECK:  # bottleneck with priorities stays dense
                 return _sparse_priority_assign(positions, slots, objective, priority, warm_start)
         elif objective is Objective.BOTTLENECK:
-            return _sparse_bottleneck_assign(positions, slots)
+            return _sparse_bottleneck_assign(positions, slots, warm)
         elif n == m:
-            return _sparse_assign(positions, slots, objective, warm)
+            return _sparse_assign(positions, slots, objective, warm, nearest)
         else:
             return _sparse_rectangular_assign(positions, slots, objective, warm)
     cost, base, distances, shifts = _solver_cost(positions, slots, objective, transform, forbidden)
@@ -207,7 +232,9 @@ def assign(positions, slots, *, objective: Objective | str = Objective.SUM,
                 inner = cost if n <= m else cost.T
                 threshold = bottleneck_threshold(np.ascontiguousarray(inner))
                 cost = np.where(cost <= threshold, cost, np.inf)
-            previous = None if warm is None else (warm.slot_of, warm.drone_duals, warm.solver_slot_duals)
+            previous = None
+            if warm is not None and objective is not Objective.BOTTLENECK:
+                previous = (warm.slot_of, warm.drone_duals, warm.solver_slot_duals)
             slot_of, drone_duals, slot_duals, n_reaugmented = solve_oriented(cost, previous)
     except InfeasibleError:
         raise ValueError("forbidden: no assignment avoids every forbidden (drone, slot) pair") from None
@@ -218,9 +245,10 @@ def assign(positions, slots, *, objective: Objective | str = Objective.SUM,
                    solver_slot_duals)
 
 
-def _sparse_assign(positions, slots, objective, warm):
+def _sparse_assign(positions, slots, objective, warm, nearest=None):
     previous = None if warm is None else (warm.slot_of, warm.solver_slot_duals)
-    slot_of, drone_duals, slot_duals, solver_duals, stats = solve_geometric(positions, slots, objective, previous)
+    slot_of, drone_duals, slot_duals, solver_duals, stats = solve_geometric(positions, slots, objective, previous,
+                                                                            nearest=nearest)
     return _oriented_result(positions, slots, objective, False, slot_of, drone_duals, slot_duals,
                             int(stats["augmented"]), solver_duals)
 
@@ -276,11 +304,15 @@ def _sparse_priority_assign(positions, slots, objective, priority, warm_start):
                             full_labels)
 
 
-def _sparse_bottleneck_assign(positions, slots):
-    """The bottleneck objective without a matrix (see :mod:`.sparse.bottleneck`)."""
+def _sparse_bottleneck_assign(positions, slots, warm=None):
+    """The bottleneck objective without a matrix (see :mod:`.sparse.bottleneck`), warm for square
+    problems near their previous matching (:mod:`.sparse.bottleneck_warm`)."""
     transposed = positions.shape[0] > slots.shape[0]
     rows, columns = (slots, positions) if transposed else (positions, slots)
-    col_of_row, row_duals, column_duals, _, stats = solve_bottleneck_points(rows, columns)
+    solved = None
+    if warm is not None and positions.shape[0] == slots.shape[0] and warm.method == "sparse":
+        solved = solve_bottleneck_warm(rows, columns, (warm.slot_of, warm.solver_slot_duals))
+    col_of_row, row_duals, column_duals, _, stats = solved or solve_bottleneck_points(rows, columns)
     return _oriented_result(positions, slots, Objective.BOTTLENECK, transposed, col_of_row, row_duals,
                             column_duals, int(stats["tie_break"]["augmented"]))
 
@@ -296,9 +328,11 @@ def _oriented_result(positions, slots, objective, transposed, col_of_row, row_du
     else:
         slot_of, drone_duals, slot_duals = col_of_row.astype(np.int64), row_duals, column_duals
     assigned = np.nonzero(slot_of >= 0)[0]
-    gap = slots[slot_of[assigned]] - positions[assigned]
-    moved = np.sqrt(np.einsum("ij,ij->i", gap, gap))
-    cost = {Objective.SUM: moved.sum(), Objective.SUM_SQUARED: np.dot(moved, moved)}.get(objective, moved.max())
+    moved = pair_lengths(assigned, slot_of[assigned], positions, slots)
+    if objective is Objective.SUM_SQUARED:
+        cost = np.dot(moved, moved)
+    else:
+        cost = moved.sum() if objective is Objective.SUM else moved.max()
     return Assignment(slot_of=slot_of, cost=float(cost), objective=objective, transform=Transform.EXACT,
                       drone_duals=drone_duals, slot_duals=slot_duals, total_distance_m=float(moved.sum()),
                       max_distance_m=float(moved.max()), n_reaugmented=augmented, n_slots=int(slots.shape[0]),
@@ -325,7 +359,7 @@ def _usable_warm_start(warm_start, n, m, objective, transform, priority):
     if warm_start.slot_of.size != n or (warm_start.slot_duals is not None and warm_start.slot_duals.size != m):
         raise ValueError(f"warm_start: was made for {warm_start.slot_of.size} drones and "
                          f"{warm_start.n_slots} slots, not {n} and {m}")
-    if objective is Objective.BOTTLENECK or transform is Transform.PAPER or priority is not None:
+    if transform is Transform.PAPER or priority is not None:
         return None
     if warm_start.slot_duals is None or warm_start.objective is not objective or warm_start.transform is not transform:
         return None

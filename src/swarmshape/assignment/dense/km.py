@@ -281,7 +281,8 @@ def _release_loose_pairs(cost, v, col_of_row, row_of_col, rtol):
         keep = False
         if j_matched >= 0:
             matched = cost[i, j_matched] - v[j_matched]
-            keep = matched - best <= rtol * (abs(best) + abs(matched) + 1.0)
+            # a pair that became forbidden (+inf) is never kept: inf - best <= inf would keep it
+            keep = matched < np.inf and matched - best <= rtol * (abs(best) + abs(matched) + 1.0)
         if not keep:
             if j_matched >= 0:
                 row_of_col[j_matched] = _UNASSIGNED

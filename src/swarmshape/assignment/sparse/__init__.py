@@ -13,6 +13,9 @@ Modules
     N != M and slot priorities: the same loop with dummy rows for the empty columns.
 :mod:`.bottleneck`
     The bottleneck objective: bisection with an implicit Hopcroft–Karp, then a ``sum`` tie-break.
+:mod:`.bottleneck_warm`
+    The bottleneck kept warm: the previous matching's longest move bounds the search, which runs
+    on the explicit graph of the pairs shorter than it.
 :mod:`.candidates`, :mod:`.coarse`
     The candidate graph's pairs (sorted keys); the coarse start from every third point.
 :mod:`.km`
@@ -23,10 +26,13 @@ Modules
 
 What other modules may import
 -----------------------------
-solve_geometric, solve_rectangular, extended_state
-    The square and rectangular solvers, and the warm state of a rectangular result.
-solve_bottleneck_points, saturates_within
-    The bottleneck solver and its matrix-free "matching within a distance" test.
+solve_geometric, solve_rectangular, extended_state, keeping_nearest
+    The square and rectangular solvers, the warm state of a rectangular result, and whether a
+    square warm start keeps a formation (each drone's nearest slots, for ``solve_geometric``).
+pair_lengths
+    ``|a_i - b_j|`` of given pairs (m), compiled, without gathering the points.
+solve_bottleneck_points, saturates_within, solve_bottleneck_warm
+    The bottleneck solver, its matrix-free "matching within a distance" test, its warm start.
 all_pairs_violations
     The exact all-pairs dual check (``verify_points``).
 sparse_solve
@@ -34,17 +40,21 @@ sparse_solve
 """
 
 from swarmshape.assignment.sparse.bottleneck import saturates_within, solve_bottleneck_points
-from swarmshape.assignment.sparse.candidates import extended_state
+from swarmshape.assignment.sparse.bottleneck_warm import solve_bottleneck_warm
+from swarmshape.assignment.sparse.candidates import extended_state, pair_lengths
 from swarmshape.assignment.sparse.km import sparse_solve
 from swarmshape.assignment.sparse.rectangular import solve_rectangular
-from swarmshape.assignment.sparse.scale import solve_geometric
+from swarmshape.assignment.sparse.scale import keeping_nearest, solve_geometric
 from swarmshape.assignment.sparse.violations import all_pairs_violations
 
 __all__ = [
     "all_pairs_violations",
     "extended_state",
+    "keeping_nearest",
+    "pair_lengths",
     "saturates_within",
     "solve_bottleneck_points",
+    "solve_bottleneck_warm",
     "solve_geometric",
     "solve_rectangular",
     "sparse_solve",

@@ -17,10 +17,12 @@ grow it with the pairs their certificate finds violated (:func:`join_pairs`).
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 from scipy.spatial import cKDTree
 
 __all__ = ["extended_state", "join_pairs", "knn_pairs", "neighbour_partner_pairs", "normalised", "rank_pairs",
-           "restrict", "seed_pairs", "unique_sorted"]
+           "restrict", "row_keys", "seed_pairs", "unique_sorted", "pair_lengths", "pair_kernel",
+           "pair_squared_lengths"]
 
 
 def normalised(points):
@@ -69,6 +71,73 @@ def neighbour_partner_pairs(drone_near, slot_near, col_of_row):
     rows = np.concatenate([np.repeat(np.arange(n), k), row_of_col[slot_near].reshape(-1)])
     cols = np.concatenate([col_of_row[drone_near].reshape(-1), np.repeat(np.arange(n), k)])
     return rows, cols
+
+
+@njit(cache=True)
+def _row_keys(size, first, extra):
+    n, k = extra.shape
+    keys = np.empty(n * (k + 1), dtype=np.int64)
+    row = np.empty(k + 1, dtype=np.int64)
+    count = 0
+    for i in range(n):
+        width = 0
+        for q in range(-1, k):
+            j = first[i] if q < 0 else extra[i, q]
+            if j < 0:
+                continue
+            at = width  # insertion into the row's sorted, distinct columns
+            while at > 0 and row[at - 1] > j:
+                at -= 1
+            if at > 0 and row[at - 1] == j:
+                continue
+            for r in range(width, at, -1):
+                row[r] = row[r - 1]
+            row[at] = j
+            width += 1
+        for r in range(width):
+            keys[count] = i * size + row[r]
+            count += 1
+    return keys[:count]
+
+
+def row_keys(size, first, extra):
+    """Sorted distinct keys ``i * size + j`` of each row's column ``first[i]`` and columns
+    ``extra[i, :]`` (entries < 0 skipped): rows come in order, so no global sort is needed."""
+    return _row_keys(int(size), np.asarray(first, np.int64), np.ascontiguousarray(extra, dtype=np.int64))
+
+
+@njit(cache=True)
+def _pair_costs(rows, cols, a, b, kind):
+    """``kind`` 0: lengths, 1: the centred kernel, 2: squared lengths. Sums in the order
+    ``(x + z) + y``, numpy's ``einsum("ij,ij->i")`` order here (bit-identical to it)."""
+    out = np.empty(rows.size)
+    for e in range(rows.size):
+        i, j = rows[e], cols[e]
+        if kind == 1:
+            out[e] = -2.0 * ((a[i, 0] * b[j, 0] + a[i, 2] * b[j, 2]) + a[i, 1] * b[j, 1])
+        else:
+            dx, dy, dz = a[i, 0] - b[j, 0], a[i, 1] - b[j, 1], a[i, 2] - b[j, 2]
+            squared = (dx * dx + dz * dz) + dy * dy
+            out[e] = squared if kind == 2 else np.sqrt(squared)
+    return out
+
+
+def pair_lengths(rows, cols, a, b):
+    """``|a[rows] - b[cols]|`` (m), pair by pair, without gathering the points."""
+    return _pair_costs(np.asarray(rows, np.int64), np.asarray(cols, np.int64), np.ascontiguousarray(a, float),
+                       np.ascontiguousarray(b, float), 0)
+
+
+def pair_squared_lengths(rows, cols, a, b):
+    """``|a[rows] - b[cols]|²`` (m²), pair by pair, without gathering the points."""
+    return _pair_costs(np.asarray(rows, np.int64), np.asarray(cols, np.int64), np.ascontiguousarray(a, float),
+                       np.ascontiguousarray(b, float), 2)
+
+
+def pair_kernel(rows, cols, a, b):
+    """The centred squared kernel ``-2 a[rows]·b[cols]`` (m²), pair by pair (see :func:`.costs.centred_terms`)."""
+    return _pair_costs(np.asarray(rows, np.int64), np.asarray(cols, np.int64), np.ascontiguousarray(a, float),
+                       np.ascontiguousarray(b, float), 1)
 
 
 def unique_sorted(keys):

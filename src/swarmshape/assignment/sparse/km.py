@@ -199,7 +199,8 @@ def _repair(indptr, indices, data, v, col_of_row, row_of_col, matched_cost, rtol
             if j == j_matched:
                 own = reduced
                 matched_cost[i] = data[e]
-        keep = j_matched >= 0 and own - best <= rtol * (abs(best) + abs(own) + 1.0)
+        # own stays +inf when the matched pair is not an edge (any more): never kept
+        keep = j_matched >= 0 and own < np.inf and own - best <= rtol * (abs(best) + abs(own) + 1.0)
         if not keep:
             if j_matched >= 0:
                 row_of_col[j_matched] = -1

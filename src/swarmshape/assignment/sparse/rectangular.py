@@ -30,12 +30,13 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from swarmshape.assignment.costs import Objective, centred_terms
-from swarmshape.assignment.sparse.candidates import knn_pairs, normalised, rank_pairs, unique_sorted
+from swarmshape.assignment.sparse.candidates import (knn_pairs, normalised, pair_lengths, pair_squared_lengths,
+                                                     rank_pairs, unique_sorted)
 from swarmshape.assignment.sparse.coarse import MULTISCALE_MIN, coarse_start
-from swarmshape.assignment.sparse.keeping import held_nearest
-from swarmshape.assignment.sparse.scale import (CANDIDATES_PER_POINT, NEAREST_HELD_SHARE, WARM_SQUARED_CANDIDATES,
+from swarmshape.assignment.sparse.keeping import held_nearest, holds_nearest
+from swarmshape.assignment.sparse.scale import (CANDIDATES_PER_POINT, WARM_SQUARED_CANDIDATES, KeepingCertificate,
                                                 grow_and_certify, row_violators, solve_geometric)
-from swarmshape.assignment.sparse.violations import LiftedQueries
+from swarmshape.assignment.sparse.violations import DistanceQueries, LiftedQueries
 
 __all__ = ["solve_rectangular", "DUMMY_BAND"]
 
@@ -118,26 +119,34 @@ def _cold_pairs(local_r, local_c, objective, k, lifted, col_term, optional):
 
 
 def _warm_pairs(local_r, local_c, squared, warm, lifted, row_term, col_term):
-    """The previous (extended) matching, which is perfect, and each row's few best columns: for
-    ``sum_squared`` at labels 0 when (almost) every row still holds its nearest column (formation
-    keeping: the matching is then optimal nearly as it is), else at the previous labels."""
+    """The previous (extended) matching, which is perfect, and each row's few best columns: at
+    labels 0 when (almost) every row still holds its nearest column (formation keeping: the
+    matching is then optimal nearly as it is; for ``sum`` certified by the held columns'
+    neighbour lists, :class:`.scale.KeepingCertificate`), else at the previous labels.
+
+    Returns (pairs, state, kth or None, keeping certificate or None)."""
     n, m = local_r.shape[0], local_c.shape[0]
     col_of_row, v = np.asarray(warm[0], np.int64), np.asarray(warm[1], float)
     k = min(WARM_SQUARED_CANDIDATES, m)
-    kth = None
+    kth, keeping = None, None
     if squared:
         best, value = held_nearest(local_r, local_c, col_of_row[:n], k)
-        if np.mean(best[:, 0] == col_of_row[:n]) >= NEAREST_HELD_SHARE:
+        if holds_nearest(best, col_of_row[:n]):
             v = np.zeros(m)  # reduced costs are the squared distances: the certificate's bound for free
             lifted.remember(v - col_term, value[:, 0] - row_term)
         else:
             best, _ = lifted.best(v - col_term, k)
-    else:
-        kth, best = cKDTree(local_c).query(local_r, k=k, workers=-1)
-        kth, best = kth.reshape(n, k)[:, -1], best.reshape(n, k)
+    else:  # distances: the same natural start (labels 0, reduced costs the distances), else the previous labels
+        best, value = held_nearest(local_r, local_c, col_of_row[:n], k)
+        if holds_nearest(best, col_of_row[:n]):
+            v = np.zeros(m)
+            keeping = KeepingCertificate(local_r, local_c, np.sqrt(value[:, 0]), False)
+        else:
+            kth, best = cKDTree(local_c).query(local_r, k=k, workers=-1)
+            kth, best = kth.reshape(n, k)[:, -1], best.reshape(n, k)
     rows = np.concatenate([np.arange(m), np.repeat(np.arange(n), best.shape[1])])
     cols = np.concatenate([col_of_row, best.reshape(-1)])
-    return unique_sorted(rows * m + cols), (col_of_row, v), kth
+    return unique_sorted(rows * m + cols), (col_of_row, v), kth, keeping
 
 
 def solve_rectangular(rows, columns, objective, warm=None, k=CANDIDATES_PER_POINT, rtol=1e-12, limit=None,
@@ -168,23 +177,26 @@ def solve_rectangular(rows, columns, objective, warm=None, k=CANDIDATES_PER_POIN
     # own mean): the 4-D queries run on the centred sets, where they are fast
     p_c, s_c, row_term, col_term = centred_terms(local_r, local_c)
     lifted = LiftedQueries(p_c, s_c, scan=warm is None) if squared else None
+    keeping = None
     if warm is None:
         pairs, state, kth = _cold_pairs(local_r, local_c, objective, k, lifted, col_term, optional)
     else:
-        pairs, state, kth = _warm_pairs(local_r, local_c, squared, warm, lifted, row_term, col_term)
+        pairs, state, kth, keeping = _warm_pairs(local_r, local_c, squared, warm, lifted, row_term, col_term)
+    queries = lifted if squared else DistanceQueries(local_r, local_c, kth) if keeping is None else None
 
     def edge_costs(edge_rows, edge_cols):  # dummy rows' edges cost 0
         real = edge_rows < n
         costs = np.zeros(edge_rows.size)
-        gap = local_r[edge_rows[real]] - local_c[edge_cols[real]]
-        costs[real] = np.einsum("ij,ij->i", gap, gap)
-        if not squared:
-            costs[real] = np.sqrt(costs[real])
+        lengths = pair_squared_lengths if squared else pair_lengths
+        costs[real] = lengths(edge_rows[real], edge_cols[real], local_r, local_c)
         return costs
 
     def violators(col_of_row, u, v, tol, keep, round_index):
         real_u, real_v = (u[:n] - row_term, v - col_term) if squared else (u[:n], v)
-        bad_r, bad_c = row_violators(lifted, local_r, local_c, kth, limit, real_u, real_v, tol, keep)
+        if keeping is not None:
+            bad_r, bad_c = keeping.violators(col_of_row[:n], real_u, real_v, tol, keep, limit)
+        else:
+            bad_r, bad_c = row_violators(queries, real_u, real_v, tol, keep, limit)
         dummy_bad_r, dummy_bad_c = _dummy_violators(n, u, v, tol, keep, optional)
         return np.concatenate([bad_r, dummy_bad_r]), np.concatenate([bad_c, dummy_bad_c])
 

@@ -21,10 +21,15 @@ rectangular one (dummy rows added). Objectives ``sum`` (distance) and ``sum_squa
    scan of all pairs is faster than that query for cold solves and is used there). For ``sum`` a
    row is cleared by the bound ``ρ_i - u_i - max v >= -tol`` (``ρ_i``: distance to its ``k``-th
    nearest slot, a lower bound for every slot outside its candidates); the remaining rows are
-   checked exactly against every slot in a compiled loop (O(M) memory).
+   checked exactly against every slot in a compiled loop (O(M) memory), and each row's lower
+   bound is kept for the next round (:class:`.violations.DistanceQueries`).
 4. Violated pairs (and, for square problems, the partners of each point's neighbours) join the
    graph and the solve repeats (warm) until none is left: then the matching is optimal over the
    complete graph, by LP duality.
+
+Warm starts of formation keeping (almost every drone on its nearest slot) restart from the
+natural labels and are certified by :class:`KeepingCertificate` (each drone's nearest-slot bound,
+the held slots' neighbour lists, :mod:`.keeping`); other warm starts keep the previous labels.
 """
 
 from __future__ import annotations
@@ -35,18 +40,20 @@ from scipy.spatial import cKDTree
 from swarmshape.assignment.costs import Objective, centred_terms
 from swarmshape.assignment.limits import SolverLimitError, stage_limit_message
 from swarmshape.assignment.sparse.candidates import (join_pairs, knn_pairs, neighbour_partner_pairs, normalised,
-                                                     rank_pairs, restrict, seed_pairs, unique_sorted)
+                                                     pair_kernel, pair_lengths, rank_pairs, restrict, row_keys,
+                                                     seed_pairs, unique_sorted)
 from swarmshape.assignment.sparse.coarse import MULTISCALE_MIN, coarse_start
-from swarmshape.assignment.sparse.keeping import held_nearest
+from swarmshape.assignment.sparse.keeping import (NEAREST_HELD_SHARE, held_nearest, held_violators, holds_nearest,
+                                                  natural_start, slot_lists)
 from swarmshape.assignment.sparse.km import sparse_solve
-from swarmshape.assignment.sparse.violations import VIOLATORS_PER_ROW, LiftedQueries, distance_violators, lifted_best
+from swarmshape.assignment.sparse.violations import (VIOLATORS_PER_ROW, DistanceQueries, LiftedQueries, bounded_scan,
+                                                     lifted_best)
 
-__all__ = ["solve_geometric", "grow_and_certify", "round_bound", "row_violators", "CANDIDATES_PER_POINT", "MAX_ROUNDS",
+__all__ = ["solve_geometric", "grow_and_certify", "keeping_nearest", "KeepingCertificate", "round_bound", "row_violators", "CANDIDATES_PER_POINT", "MAX_ROUNDS",
            "NEAREST_HELD_SHARE", "WARM_SQUARED_CANDIDATES"]
 
 CANDIDATES_PER_POINT = 8
 WARM_CANDIDATES = 4
-NEAREST_HELD_SHARE = 0.95  # restart from -|s|² labels when this share of drones holds its nearest slot
 WARM_SQUARED_CANDIDATES = 3  # measured at 16,000 drones: 2 needs a second round, 4 costs more query
 #: Pairs only ever join the graph, so the loop ends; past this many rounds beyond the ``2·log2(size)``
 #: it takes the per-row additions to double up to every column, it raises SolverLimitError
@@ -114,21 +121,53 @@ def round_bound(size):
     return MAX_ROUNDS + 2 * max(1, int(size)).bit_length()
 
 
-def row_violators(lifted, local_rows, local_columns, kth, limit, u, v, tol, keep):
-    """Violated pairs of the real rows over all columns: for squared costs by the 4-D queries of
-    ``lifted`` (``u``, ``v`` then label the centred kernel ``K``), else (``lifted`` None) for
-    distances by :func:`.violations.distance_violators`, pairs longer than ``limit`` (m) not allowed."""
-    if lifted is not None:
-        return lifted.violators(u, v, tol, keep)
-    return distance_violators(local_rows, local_columns, u, v, kth, tol, keep, np.inf if limit is None else limit)
+def row_violators(queries, u, v, tol, keep, limit=None):
+    """Violated pairs of the real rows over all columns: ``queries`` is the problem's
+    :class:`.violations.LiftedQueries` (squared costs, ``u``, ``v`` labelling the centred kernel
+    ``K``) or :class:`.violations.DistanceQueries` (distances; pairs longer than ``limit`` (m) not
+    allowed)."""
+    if isinstance(queries, LiftedQueries):
+        return queries.violators(u, v, tol, keep)
+    return queries.violators(u, v, tol, keep, np.inf if limit is None else limit)
+
+
+class KeepingCertificate:
+    """The certificate of a warm start from natural labels (formation keeping, :func:`.keeping.natural_start`).
+
+    In the frame ``points``/``slots`` the solved costs are ``C̃_ij = c(|p_i - s_j|)`` plus a row
+    and a column term (``sum``: the distances, none; ``sum_squared``: the centred kernel ``K``
+    with ``|p̃_i|²`` and ``|s̃_j|²``, see :func:`.costs.centred_terms`), and the natural labels are
+    ``ṽ = 0``. Each row's nearest-slot cost ``bound_i`` is ``<= C̃_ij - ṽ_j`` for every slot as
+    long as the labels only fall (the solves only lower them): a row with ``u_i <= bound_i + tol``
+    is dual-feasible over all slots. The others are checked by the held slots' neighbour lists
+    (:func:`.keeping.held_violators`) and, where that bound does not clear them, by a
+    label-bounded scan of all slots (:func:`.violations.bounded_scan`).
+    """
+
+    def __init__(self, points, slots, bound, squared, row_term=0.0, col_term=0.0):
+        self.points, self.slots, self.bound, self.squared = points, slots, bound, squared
+        self.row_term, self.col_term = row_term, col_term
+
+    def violators(self, col_of_row, u, v, tol, keep, limit):
+        u, v = u + self.row_term, v + self.col_term  # labels of C̃
+        limit = np.inf if limit is None else limit
+        rows = np.nonzero(self.bound - u < -tol)[0] if bool(np.all(v <= 0.0)) else None
+        if rows is not None and rows.size == 0:
+            return rows, rows
+        bad_rows, bad_cols, unsure, outside = held_violators(self.points, self.slots, col_of_row, u, v, self.squared,
+                                                             tol, keep, limit, rows)
+        if unsure.size == 0:
+            return bad_rows, bad_cols
+        more_rows, more_cols = bounded_scan(self.points, self.slots, u, v, unsure, outside, tol, keep, limit,
+                                            self.squared)
+        return np.concatenate([bad_rows, more_rows]), np.concatenate([bad_cols, more_cols])
 
 
 def _edge_costs(objective, rows, cols, positions, slots, p_c, s_c):
     """Square problems solve ``sum_squared`` on the centred kernel, ``sum`` on the distances (m)."""
     if objective is Objective.SUM_SQUARED:
-        return -2.0 * np.einsum("ij,ij->i", p_c[rows], s_c[cols])
-    gap = positions[rows] - slots[cols]
-    return np.sqrt(np.einsum("ij,ij->i", gap, gap))
+        return pair_kernel(rows, cols, p_c, s_c)
+    return pair_lengths(rows, cols, positions, slots)
 
 
 def _cold_pairs(positions, slots, objective, p_c, s_c, col_term, k):
@@ -154,38 +193,64 @@ def _cold_pairs(positions, slots, objective, p_c, s_c, col_term, k):
     return unique_sorted(np.concatenate(parts_r) * n + np.concatenate(parts_c)), state, kth
 
 
-def _warm_pairs(positions, slots, objective, p_c, s_c, warm, lifted):
+def _warm_pairs(positions, slots, local_p, objective, p_c, s_c, warm, lifted, nearest=None):
     """Warm start: the previous matching (a perfect matching, so the graph is feasible) plus each
-    drone's ``WARM_CANDIDATES`` best slots at the restart labels (for ``sum_squared``: a flat 4-D
-    query, i.e. its nearest slots) or nearest slots and neighbours after normalising (``sum``:
-    they also give the bound the certificate needs; in the rounds, neighbour partners join)."""
+    drone's best slots at the restart labels. Formation keeping (:func:`.keeping.natural_start`:
+    almost every drone holds its nearest slot) restarts from the natural labels, under which a
+    drone's reduced costs are its distances (``sum``) or squared distances (``sum_squared``, up to
+    a row constant), with its ``WARM_SQUARED_CANDIDATES`` nearest slots and a :class:`KeepingCertificate`
+    certificate. Otherwise (drones far from their slots) the previous labels: for ``sum_squared``
+    each drone's best slots by a 4-D query, for ``sum`` the cold graph's neighbours (raw and
+    normalised) and the k-th-nearest bound (in the rounds, neighbour partners join).
+
+    Returns (pairs, state, kth or None, keeping certificate or None).
+    """
     n = positions.shape[0]
+    squared = objective is Objective.SUM_SQUARED
     col_of_row, v = np.asarray(warm[0], np.int64), np.asarray(warm[1], float)
+    count = min(WARM_SQUARED_CANDIDATES, n)
+    points = p_c if squared else local_p  # s_c: the slots centred on their mean (the neighbour lists' frame)
+    start = natural_start(points, s_c, col_of_row, count, squared, nearest)
+    if start is not None:
+        best, bound = start
+        if squared:  # K_ij - v_j = |p̃_i - s̃_j|² - |p̃_i|² under v_j = -|s̃_j|²
+            col_term = np.einsum("ij,ij->i", s_c, s_c)
+            keeping = KeepingCertificate(p_c, s_c, bound, True, np.einsum("ij,ij->i", p_c, p_c), col_term)
+            v = -col_term
+        else:
+            keeping, v = KeepingCertificate(points, s_c, bound, False), np.zeros(n)
+        return row_keys(n, col_of_row, best), (col_of_row, v), None, keeping
     matched = col_of_row >= 0
     rows, cols = [np.nonzero(matched)[0]], [col_of_row[matched]]
-    k = min(WARM_CANDIDATES, n)
-    if objective is Objective.SUM_SQUARED:
-        # Formation keeping: under the labels v_j = -|s̃_j|² a drone's reduced costs are its squared
-        # distances (up to a row constant), so a matching where (almost) every drone holds its
-        # nearest slot is (almost) optimal as it is, and the certificate's 4-D lift is flat, a
-        # plain nearest-slot query. Otherwise (drones far from their slots) the previous labels
-        # are the better start.
-        natural = -np.einsum("ij,ij->i", s_c, s_c)
-        best, value = held_nearest(p_c, s_c, col_of_row, min(WARM_SQUARED_CANDIDATES, n))
-        if np.mean(best[:, 0] == col_of_row) >= NEAREST_HELD_SHARE:
-            v = natural  # K_ij - v_j = |p̃_i - s̃_j|² - |p̃_i|²: the certificate's bound for free
-            lifted.remember(natural, value[:, 0] - np.einsum("ij,ij->i", p_c, p_c))
-        else:
-            best, _ = lifted.best(v, min(WARM_SQUARED_CANDIDATES, n))  # also the first certificate's bound
-        kth = None
+    kth = None
+    if squared:
+        # drones far from their slots: the compiled scan of all pairs, not the 4-D tree, whose
+        # queries are slow there (Experiment 1's assembly at 16,000: 0.4 s against 1.3 s a query)
+        lifted.scan = True
+        best, _ = lifted.best(v, count)  # also the first certificate's bound
         rows.append(np.repeat(np.arange(n), best.shape[1]))
         cols.append(best.reshape(-1))
-    else:  # distance costs have no 4-D query: the cold graph's neighbours and rank pairs instead
+    else:
+        k = min(WARM_CANDIDATES, n)
         near_rows, near_cols, kth = knn_pairs(positions, slots, k)
         extra_rows, extra_cols, _ = knn_pairs(normalised(positions), normalised(slots), k)
-        rows += [near_rows, extra_rows]
-        cols += [near_cols, extra_cols]
-    return unique_sorted(np.concatenate(rows) * n + np.concatenate(cols)), (col_of_row, v), kth
+        # and the held slot's neighbours: where a far drone's optimum moves when the drones move
+        # a little (along the formation; measured on Experiment 1 at 16,000 drones: the first
+        # solve then frees 12,000 rows in 0.13 s instead of 49, leaving them to the certificate)
+        lists, _ = slot_lists(s_c)
+        held_rows = np.repeat(np.nonzero(matched)[0], lists.shape[1])
+        rows += [near_rows, extra_rows, held_rows]
+        cols += [near_cols, extra_cols, lists[col_of_row[matched]].reshape(-1)]
+    return unique_sorted(np.concatenate(rows) * n + np.concatenate(cols)), (col_of_row, v), kth, None
+
+
+def keeping_nearest(positions, slots, col_of_row):
+    """Each drone's nearest slots in :func:`solve_geometric`'s frame, for its ``nearest`` argument,
+    when (almost) every drone holds its nearest one (formation keeping); else None."""
+    origin = slots.mean(axis=0)
+    nearest = held_nearest(positions - origin, slots - origin, np.asarray(col_of_row, np.int64),
+                           min(WARM_SQUARED_CANDIDATES, positions.shape[0]))
+    return nearest if holds_nearest(nearest[0], col_of_row) else None
 
 
 class _NeighbourPartners:
@@ -204,7 +269,7 @@ class _NeighbourPartners:
 
 
 def solve_geometric(positions, slots, objective, warm=None, k=CANDIDATES_PER_POINT, rtol=1e-12, limit=None,
-                    seed=None):
+                    seed=None, nearest=None):
     """Exact minimum of ``sum_i C[i, σ(i)]`` over all perfect matchings, certified over all pairs.
 
     Parameters
@@ -214,7 +279,12 @@ def solve_geometric(positions, slots, objective, warm=None, k=CANDIDATES_PER_POI
     warm : (col_of_row, solver_slot_duals), optional — a previous solution of the same form
     k : int — candidates per point and direction
     limit : float, optional — only pairs with cost ``<= limit`` are allowed (``sum`` only: the
-        bottleneck's tie-break); then ``seed`` (N,) must be a perfect matching within it
+        bottleneck's tie-break); then ``seed`` (N,) must be a perfect matching within it (or
+        the warm start's matching must be)
+    nearest : (best, squared distances), optional — ``held_nearest`` in the slots' frame
+        (``positions - slots.mean(0)``, ``slots - slots.mean(0)``; ``sum`` only), when the caller
+        has it already: the first column must be each drone's exact nearest slot, the others are
+        candidates (from any matching held)
 
     Returns
     -------
@@ -224,20 +294,28 @@ def solve_geometric(positions, slots, objective, warm=None, k=CANDIDATES_PER_POI
     stats : dict — rounds, edges, rows augmented, pairs added by the certificate
     """
     squared = objective is Objective.SUM_SQUARED
-    p_c, s_c, row_term, col_term = centred_terms(positions, slots)
-    lifted = LiftedQueries(p_c, s_c, scan=warm is None)
+    origin = slots.mean(axis=0)
+    local_p, local_s = positions - origin, slots - origin  # the slots' frame (its own centred slots)
+    if squared:
+        p_c, s_c, row_term, col_term = centred_terms(positions, slots)
+    else:  # distances need no centred kernel
+        p_c, s_c, row_term, col_term = None, local_s, None, None
+    lifted = LiftedQueries(p_c, s_c, scan=warm is None) if squared else None
+    keeping = None
     if warm is None:
         pairs, state, kth = _cold_pairs(positions, slots, objective, p_c, s_c, col_term, k)
     else:
-        pairs, state, kth = _warm_pairs(positions, slots, objective, p_c, s_c, warm, lifted)
-    origin = slots.mean(axis=0)
-    local_p, local_s = positions - origin, slots - origin
+        pairs, state, kth, keeping = _warm_pairs(positions, slots, local_p, objective, p_c, s_c, warm, lifted, nearest)
+    queries = lifted if squared else DistanceQueries(local_p, local_s, kth) if keeping is None else None
     partners = _NeighbourPartners(positions, slots)
+    quiet_first = warm is not None and (squared or keeping is not None)  # no neighbour partners in round 0
 
     def violators(col_of_row, u, v, tol, keep, round_index):
-        bad_rows, bad_cols = row_violators(lifted if squared else None, local_p, local_s, kth, limit, u, v, tol,
-                                           keep)
-        if bad_rows.size == 0 or not NEIGHBOUR_PARTNERS or (warm is not None and squared and round_index < 1):
+        if keeping is not None:
+            bad_rows, bad_cols = keeping.violators(col_of_row, u, v, tol, keep, limit)
+        else:
+            bad_rows, bad_cols = row_violators(queries, u, v, tol, keep, limit)
+        if bad_rows.size == 0 or not NEIGHBOUR_PARTNERS or (quiet_first and round_index < 1):
             return bad_rows, bad_cols
         more_rows, more_cols = partners.pairs(col_of_row)
         return np.concatenate([bad_rows, more_rows]), np.concatenate([bad_cols, more_cols])

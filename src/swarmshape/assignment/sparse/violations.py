@@ -18,16 +18,19 @@ import numpy as np
 from numba import njit, prange
 from scipy.spatial import cKDTree
 
-__all__ = ["LiftedQueries", "all_pairs_violations", "distance_violators", "lifted_best", "VIOLATORS_PER_ROW"]
+__all__ = ["DistanceQueries", "LiftedQueries", "all_pairs_violations", "bounded_scan", "distance_violators", "keep_most_violated", "lifted_best",
+           "VIOLATORS_PER_ROW"]
 
 VIOLATORS_PER_ROW = 8
 BRUTE_FORCE_ROWS = 64
+#: Up to this many rows a bounded scan runs on one thread (waking the pool costs more on a busy machine)
+SERIAL_SCAN_ROWS = 64
 #: Up to this many pairs a cold solve's 4-D query is a compiled scan of all of them (2x faster at 16,000², measured)
 BRUTE_FORCE_PAIRS = 400_000_000
 
 
 @njit(cache=True, inline="always")
-def _keep_most_violated(best_values, best_slots, reduced, slot):
+def keep_most_violated(best_values, best_slots, reduced, slot):
     """Insert ``(reduced, slot)`` into the ascending top-k buffers if it is among the k smallest."""
     q = best_values.size - 1
     if reduced >= best_values[q]:
@@ -67,7 +70,7 @@ def _violations_kernel(positions, slots, u, v, squared, tol, rows, keep, longest
             if reduced < smallest:
                 smallest = reduced
             if reduced < -tol:
-                _keep_most_violated(best_values, best_slots, reduced, j)
+                keep_most_violated(best_values, best_slots, reduced, j)
         worst[k] = smallest
         for q in range(keep):
             found[k, q] = best_slots[q]
@@ -75,32 +78,61 @@ def _violations_kernel(positions, slots, u, v, squared, tol, rows, keep, longest
     return worst, found, found_values
 
 
+@njit(cache=True, inline="always")
+def _prefix_row(k, positions, slots_by_v, v_by_v, order, u, bound, tol, rows, squared, longest, found, floor):
+    """Row ``rows[k]`` of :func:`_prefix_violations_kernel`: its violators into ``found[k]``, and
+    into ``floor[k]`` a lower bound of ``C_ij - v_j`` over every allowed slot outside its candidates
+    (the scanned slots' least value, and ``c(bound) - v`` of the first slot not scanned)."""
+    i = rows[k]
+    keep = found.shape[1]
+    best_values = np.full(keep, np.inf)
+    best_slots = np.full(keep, -1, dtype=np.int64)
+    outside = bound[k] * bound[k] if squared else bound[k]
+    limit = outside - u[i] - tol
+    px, py, pz = positions[i, 0], positions[i, 1], positions[i, 2]
+    lowest = np.inf
+    for q in range(v_by_v.size):
+        if v_by_v[q] <= limit:
+            lowest = min(lowest, outside - v_by_v[q])
+            break
+        dx = px - slots_by_v[q, 0]
+        dy = py - slots_by_v[q, 1]
+        dz = pz - slots_by_v[q, 2]
+        squared_distance = dx * dx + dy * dy + dz * dz
+        distance = np.sqrt(squared_distance)
+        if distance > longest:
+            continue
+        value = (squared_distance if squared else distance) - v_by_v[q]
+        lowest = min(lowest, value)
+        reduced = value - u[i]
+        if reduced < -tol:
+            keep_most_violated(best_values, best_slots, reduced, order[q])
+    for r in range(keep):
+        found[k, r] = best_slots[r]
+    floor[k] = lowest
+
+
 @njit(cache=True, parallel=True)
-def _prefix_violations_kernel(positions, slots_by_v, v_by_v, order, u, bound, tol, rows, keep, longest):
-    """Like ``_violations_kernel`` for ``|p - s|``, but a row only scans the slots whose label
-    exceeds ``bound_i - u_i - tol``: slots are sorted by label, largest first, and a slot outside
-    the row's candidates (all at distance >= ``bound_i``) can only violate if ``v_j`` does."""
-    count = rows.size
-    found = np.full((count, keep), -1, dtype=np.int64)
-    for k in prange(count):
-        i = rows[k]
-        best_values = np.full(keep, np.inf)
-        best_slots = np.full(keep, -1, dtype=np.int64)
-        limit = bound[k] - u[i] - tol
-        px, py, pz = positions[i, 0], positions[i, 1], positions[i, 2]
-        for q in range(v_by_v.size):
-            if v_by_v[q] <= limit:
-                break
-            dx = px - slots_by_v[q, 0]
-            dy = py - slots_by_v[q, 1]
-            dz = pz - slots_by_v[q, 2]
-            distance = np.sqrt(dx * dx + dy * dy + dz * dz)
-            reduced = distance - u[i] - v_by_v[q]
-            if reduced < -tol and distance <= longest:
-                _keep_most_violated(best_values, best_slots, reduced, order[q])
-        for r in range(keep):
-            found[k, r] = best_slots[r]
-    return found
+def _prefix_violations_kernel(positions, slots_by_v, v_by_v, order, u, bound, tol, rows, keep, squared, longest):
+    """Like ``_violations_kernel``, but a row only scans the slots whose label exceeds
+    ``c(bound_i) - u_i - tol``: slots are sorted by label, largest first, and a slot outside the
+    row's candidates (all at distance >= ``bound_i``, so of cost >= ``c(bound_i)``, ``c`` the
+    distance or its square) can only violate if ``v_j`` does. Returns (violators, floors)."""
+    found = np.full((rows.size, keep), -1, dtype=np.int64)
+    floor = np.empty(rows.size)
+    for k in prange(rows.size):
+        _prefix_row(k, positions, slots_by_v, v_by_v, order, u, bound, tol, rows, squared, longest, found, floor)
+    return found, floor
+
+
+@njit(cache=True)
+def _prefix_violations_serial(positions, slots_by_v, v_by_v, order, u, bound, tol, rows, keep, squared, longest):
+    """:func:`_prefix_violations_kernel` on one thread: for a few rows, where waking threads costs more."""
+    found = np.full((rows.size, keep), -1, dtype=np.int64)
+    floor = np.empty(rows.size)
+    for k in range(rows.size):
+        _prefix_row(k, positions, slots_by_v, v_by_v, order, u, bound, tol, rows, squared, longest, found, floor)
+    return found, floor
 
 
 def distance_violators(local_p, local_s, u, v, kth, tol, keep, limit=np.inf):
@@ -108,13 +140,56 @@ def distance_violators(local_p, local_s, u, v, kth, tol, keep, limit=np.inf):
     scan only the slots whose label could make a pair outside their candidates violate. Pairs
     longer than ``limit`` (m) are not allowed and never violate."""
     rows = np.nonzero(kth - u - v.max() < -tol)[0]
+    return bounded_scan(local_p, local_s, u, v, rows, kth[rows], tol, keep, limit)
+
+
+def bounded_scan(local_p, local_s, u, v, rows, bound, tol, keep, limit=np.inf, squared=False, floors=False):
+    """(rows, cols) of violated pairs of ``rows`` (distance costs, or squared ones), given for
+    each a lower bound ``bound`` (m) on its distance to every slot not known to be dual-feasible
+    already: only the slots whose label exceeds ``c(bound) - u_i - tol`` are scanned (by label,
+    largest first; ``c`` the distance or its square). Pairs longer than ``limit`` (m) never violate.
+    With ``floors``, also each row's lower bound of ``C_ij - v_j`` over those slots (see
+    :class:`DistanceQueries`)."""
     if rows.size == 0:
-        return rows, rows
+        return (rows, rows, np.zeros(0)) if floors else (rows, rows)
     order = np.argsort(-v, kind="stable")
-    found = _prefix_violations_kernel(np.ascontiguousarray(local_p), np.ascontiguousarray(local_s[order]),
-                                      np.ascontiguousarray(v[order]), order, u, kth[rows], tol, rows, keep, float(limit))
+    kernel = _prefix_violations_kernel if rows.size > SERIAL_SCAN_ROWS else _prefix_violations_serial
+    found, floor = kernel(np.ascontiguousarray(local_p), np.ascontiguousarray(local_s[order]),
+                          np.ascontiguousarray(v[order]), order, u, np.ascontiguousarray(bound, float), tol,
+                          np.asarray(rows, np.int64), keep, bool(squared), float(limit))
     has = found >= 0
+    if floors:
+        return np.repeat(rows, has.sum(axis=1)), found[has], floor
     return np.repeat(rows, has.sum(axis=1)), found[has]
+
+
+class DistanceQueries:
+    """The ``sum`` certificate of one problem over its rounds, remembering each row's floor.
+
+    Like :class:`LiftedQueries` for squared costs: the solves between two certificates only lower
+    slot labels, so a row's last lower bound of ``C_ij - v_j`` over the slots outside its
+    candidates (whose pairs are graph edges, dual-feasible by the solver's invariant) stays one
+    (less the largest rise of any label, which rounding can make ~1e-11).
+    A row whose floor clears its label needs no new scan; only the rows re-augmented since (or
+    whose slot's label fell) are scanned again. The first certificate scans every row the
+    k-th-nearest bound ``ρ_i - u_i - max v`` does not clear.
+    """
+
+    def __init__(self, local_p, local_s, kth):
+        self.local_p, self.local_s, self.kth, self.last = local_p, local_s, kth, None
+
+    def violators(self, u, v, tol, keep, limit=np.inf):
+        """(rows, cols) of pairs with ``C_ij - u_i - v_j < -tol`` (up to ``keep`` per row), pairs
+        longer than ``limit`` (m) not allowed."""
+        floor = self.kth - v.max()  # below every pair outside the candidates
+        if self.last is not None:  # labels only fall, up to rounding (~1e-11): allowed for, exactly
+            floor = np.maximum(floor, self.last[1] - max(0.0, float((v - self.last[0]).max())))
+        rows = np.nonzero(floor - u < -tol)[0]
+        bad_rows, bad_cols, scanned = bounded_scan(self.local_p, self.local_s, u, v, rows, self.kth[rows], tol, keep,
+                                                   limit, floors=True)
+        floor[rows] = scanned
+        self.last = (v.copy(), floor)
+        return bad_rows, bad_cols
 
 
 def all_pairs_violations(positions, slots, u, v, squared: bool, tol: float, rows=None, keep=VIOLATORS_PER_ROW,
