@@ -17,6 +17,7 @@ from hypothesis import strategies as st
 
 import swarmshape.assignment.sparse.bottleneck as bottleneck
 from swarmshape.assignment import SPARSE_MIN_DRONES, Objective, assign, cost_matrix, verify, verify_points
+from swarmshape.assignment.reduced import dual_allowances, relative_slack, worst_points_slack
 from swarmshape.assignment.sparse import saturates_within
 from swarmshape.model.formations import grid_formation, sphere_formation
 
@@ -177,6 +178,60 @@ def test_a_modest_dual_shift_of_the_optimum_still_verifies(objective, shift):
     assert verify_points(positions, slots, result) and verify(cost_matrix(positions, slots, objective), result)
     shifted = replace(result, drone_duals=result.drone_duals + shift, slot_duals=result.slot_duals - shift)
     assert verify_points(positions, slots, shifted)
+
+
+@lru_cache(maxsize=None)
+def far_drone_result(objective):
+    """1,000 drones within ~0.3 m of a 10 x 10 x 10 grid of slots 1 m apart, and one drone 1,000 km
+    away from its slot: its costs are 1e6 m (1e12 m²), the others' below 300 m²."""
+    rng = np.random.default_rng(11)
+    slots = np.stack(np.meshgrid(*[np.arange(10.0)] * 3, indexing="ij"), axis=-1).reshape(-1, 3)
+    positions = slots + rng.normal(0.0, 0.2, slots.shape)
+    positions = np.vstack([positions, [1.0e6, 0.0, 0.0]])
+    slots = np.vstack([slots, [5.0, 5.0, 20.0]])
+    return positions, slots, assign(positions, slots, objective=objective)
+
+
+@pytest.mark.parametrize("objective", ["sum", "sum_squared"])
+def test_one_far_drone_does_not_widen_the_others_tolerance(objective):
+    """With one tolerance ``rtol · max C`` for every pair, the far drone's 1e12 m² made it 1e3 m²
+    for ``sum_squared``, and a random permutation of the near drones, hundreds of times worse
+    than their optimum, passed; each pair's tolerance is now its own cost's."""
+    positions, slots, result = far_drone_result(objective)
+    assert verify_points(positions, slots, result) and verify(cost_matrix(positions, slots, objective), result)
+    near = np.arange(positions.shape[0] - 1)
+    worse = result.slot_of.copy()
+    worse[near] = result.slot_of[np.random.default_rng(3).permutation(near)]
+    fooled = with_cost(result, positions, slots, worse)
+    near_cost = cost_matrix(positions[near], slots[result.slot_of[near]], objective)
+    assert fooled.cost - result.cost > 5.0 * np.trace(near_cost)  # many times worse on the near drones
+    assert not verify_points(positions, slots, fooled)
+    assert not verify(cost_matrix(positions, slots, objective), fooled)
+
+
+@settings(max_examples=60, deadline=None)
+@given(cost=st.floats(0, 1e12), u=st.floats(-1e16, 1e16), v=st.floats(-1e16, 1e16))
+def test_the_reduced_cost_is_the_exact_difference(cost, u, v):
+    """Two-sum gives ``C - u - v`` of the given numbers to the result's own rounding, where the
+    plain expression can be wrong in every digit (``u`` and ``v`` cancelling)."""
+    from fractions import Fraction
+
+    exact = (Fraction(cost) - Fraction(u) - Fraction(v)) / max(1, Fraction(cost))
+    got = relative_slack(np.array([cost]), np.array([u]), np.array([v]))[0]
+    assert abs(Fraction(got) - exact) <= 4 * np.finfo(float).eps * abs(exact) + Fraction(1, 10**300)
+
+
+@settings(max_examples=15, deadline=None)
+@given(seed=seeds, squared=st.booleans(), size=st.sampled_from([1.0, 1e3, 1e6]))
+def test_the_compiled_all_pairs_slack_equals_the_dense_one(seed, squared, size):
+    rng = np.random.default_rng(seed)
+    positions, slots = rng.normal(0, size, (40, 3)), rng.normal(0, size, (50, 3))
+    u, v = rng.normal(0, size**2 if squared else size, 40), rng.normal(0, size, 50)
+    allowances = dual_allowances(u, v)
+    cost = cost_matrix(positions, slots, "sum_squared" if squared else "sum")
+    dense = relative_slack(cost, u[:, None], v[None, :], allowances[0][:, None] + allowances[1][None, :]).min(axis=1)
+    compiled = worst_points_slack(positions, slots, u, v, allowances, squared)
+    np.testing.assert_allclose(compiled, dense, rtol=1e-12, atol=1e-12)
 
 
 # --- 4. NaN costs, the claimed cost, n_slots ----------------------------------------------------

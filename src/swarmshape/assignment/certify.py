@@ -6,11 +6,18 @@ sound by construction:
 * a NaN (or ``-inf``) cost is a ``ValueError`` naming the entry; ``+inf`` is a forbidden pair;
 * non-finite duals or a non-finite claimed cost are a rejection (``False``), since every comparison
   with NaN is False and would otherwise pass every test;
-* the tolerance is ``rtol`` times the *costs'* scale, never the duals': the duals' common shift
-  (``u + c``, ``v - c``) is free and must not widen it; duals so large that float64 rounding of
-  ``C_ij - u_i - v_j`` exceeds the tolerance cannot be checked and are rejected;
+* each pair's tolerance is relative to *its own* cost, ``rtol · max(1, |C_ij|)``, not to the
+  largest cost (one drone 1,000 km away must not widen the others' tolerance), plus the float64
+  rounding of duals of that size, whose total must stay below ``rtol`` of the matching's cost (so
+  duals shifted by 1e13 cannot buy slack); the reduced costs ``C_ij - u_i - v_j`` are computed
+  exactly (two-sum, :mod:`swarmshape.assignment.reduced`), so no duals can pass by rounding;
 * the claimed ``cost`` is checked against the matched costs, ``n_slots`` against the problem;
 * the bottleneck's "nothing shorter" test handles a zero threshold (no pair is shorter than 0).
+
+A passing certificate proves, for any other complete matching ``σ``,
+``cost(ours) - cost(σ) <= rtol · (Σ max(1, C_ours) + Σ max(1, C_σ) + max(1, cost(ours)) + 2·M·max(1, C̄))``
+with ``C̄`` the mean matched cost (the last term is the rectangular sign conditions' allowance):
+a bound relative to the costs alone.
 """
 
 from __future__ import annotations
@@ -20,12 +27,10 @@ import numpy as np
 from swarmshape.assignment.api import Assignment, validate_points
 from swarmshape.assignment.costs import Objective, Transform, cost_matrix, paper_weights
 from swarmshape.assignment.dense import has_matching_below
-from swarmshape.assignment.sparse import all_pairs_violations, saturates_within
+from swarmshape.assignment.reduced import dual_allowances, relative_slack, worst_points_slack
+from swarmshape.assignment.sparse import saturates_within
 
-__all__ = ["verify", "verify_points", "ROUNDING_ULPS"]
-
-#: Float64 rounding of ``C_ij - u_i - v_j`` stays below this many machine epsilons of ``|C| + |u| + |v|``
-ROUNDING_ULPS = 8
+__all__ = ["verify", "verify_points"]
 
 
 def verify(cost, assignment: Assignment, *, rtol: float = 1e-9) -> bool:
@@ -33,20 +38,21 @@ def verify(cost, assignment: Assignment, *, rtol: float = 1e-9) -> bool:
 
     For ``SUM`` and ``SUM_SQUARED`` (and the paper's transform) the certificate is the duals, in
     O(N·M): each drone has at most one slot and each slot at most one drone, ``min(N, M)`` pairs
-    are matched, dual feasibility ``u_i + v_j <= C_ij`` on every allowed pair, equality on
-    matched pairs (complementary slackness) and, for rectangular problems, zero labels on the
+    are matched, dual feasibility ``C_ij - u_i - v_j >= -tol_ij`` on every allowed pair,
+    ``|C_ij - u_i - v_j| <= tol_ij`` on matched pairs (complementary slackness),
+    ``tol_ij = rtol · max(1, |C_ij|)`` and the difference computed exactly, and, for rectangular problems, zero labels on the
     unmatched side with all labels on that side <= 0. Together these prove the matching's total
     is minimal (LP duality). The claimed ``assignment.cost`` must be the matched pairs' total.
 
     For ``BOTTLENECK`` it checks, in this order, that the claimed ``assignment.cost`` is the
     matching's own longest entry ``t``; that no complete matching uses only entries below ``t``
-    (one Hopcroft–Karp maximum matching on the pairs ``C_ij < t - tol``, which proves ``t`` is
+    (one Hopcroft–Karp maximum matching on the pairs ``C_ij < t - rtol · max(1, t)``, which proves ``t`` is
     the least achievable longest move; for ``t = 0`` no entry qualifies); and, with the duals,
     that the total is minimal among matchings whose entries are all ``<= t`` (the tie-break).
 
     What can never pass (see the module): non-finite duals or claimed cost, a claimed cost that
-    is not the matching's, duals so large that float64 rounding of ``C_ij - u_i - v_j`` exceeds the
-    tolerance; the tolerance is relative to the costs, so shifting the duals cannot widen it.
+    is not the matching's, duals that violate a pair by more than that pair's own tolerance
+    (computed exactly, so neither large duals nor one far-away drone's large costs can widen it).
 
     Parameters
     ----------
@@ -56,7 +62,9 @@ def verify(cost, assignment: Assignment, *, rtol: float = 1e-9) -> bool:
     assignment : Assignment
         A result of :func:`assign` made without ``slot_priority``.
     rtol : float
-        Tolerance relative to the largest finite cost (at least 1): ``tol = rtol · max(1, max |C|)``.
+        Tolerance relative to each pair's own cost: ``tol_ij = rtol · max(1, |C_ij|)`` plus the
+        duals' rounding (see the module); the sign conditions on labels allow
+        ``rtol · max(1, mean matched cost)``.
 
     Returns
     -------
@@ -82,22 +90,24 @@ def verify(cost, assignment: Assignment, *, rtol: float = 1e-9) -> bool:
     objective_costs = cost[assigned, slots_used]  # the claimed cost's units (distances for the paper's transform)
     if assignment.transform is Transform.PAPER:
         cost = np.where(allowed, -paper_weights(cost), np.inf)
-    cost_scale = float(np.abs(cost[allowed]).max()) if allowed.any() else 0.0
-    scale = rtol * max(1.0, cost_scale)
-    if not _decidable(scale, cost_scale, u, v) or not _claimed_cost_holds(objective_costs, assignment, scale, rtol):
+    if not _claimed_cost_holds(objective_costs, assignment, rtol):
         return False
     if assignment.objective is Objective.BOTTLENECK:
         longest = float(objective_costs.max()) if assigned.size else 0.0
-        if has_matching_below(cost, longest - scale):
+        if has_matching_below(cost, longest - rtol * max(1.0, longest)):
             return False
-        cost = np.where(cost <= longest + scale, cost, np.inf)
-        allowed = np.isfinite(cost)
-    reduced = np.where(allowed, cost - u[:, None] - v[None, :], np.inf)
-    if reduced.min() < -scale:
+        cost = np.where(cost <= longest + rtol * max(1.0, longest), cost, np.inf)
+    allowances = _checkable_allowances(u, v, objective_costs, rtol)
+    if allowances is None:
         return False
-    if np.abs(reduced[assigned, slots_used]).max() > scale:
+    drone_allowance, slot_allowance = allowances
+    slack = relative_slack(cost, u[:, None], v[None, :], drone_allowance[:, None] + slot_allowance[None, :])
+    if slack.size and slack.min() < -rtol:
         return False
-    return _rectangular_signs(u, v, slot_of, slots_used, scale)
+    if assigned.size and relative_slack(cost[assigned, slots_used], u[assigned], v[slots_used],
+                                        drone_allowance[assigned] + slot_allowance[slots_used], matched=True).max() > rtol:
+        return False
+    return _rectangular_signs(u, v, slot_of, slots_used, _label_tolerance(objective_costs, rtol))
 
 
 def _require_duals(assignment):
@@ -123,21 +133,31 @@ def _finite_claims(assignment) -> bool:
     return bool(np.isfinite(u).all() and np.isfinite(v).all() and np.isfinite(assignment.cost))
 
 
-def _decidable(tol, cost_scale, u, v) -> bool:
-    """Whether float64 can decide ``C_ij - u_i - v_j >= -tol``: its rounding error, at most
-    ``ROUNDING_ULPS`` machine epsilons of ``|C| + |u| + |v|``, must stay below the tolerance.
-    Duals shifted far beyond the costs (``u + c``, ``v - c``) leave no digits to check and fail."""
-    size = cost_scale + float(np.abs(u).max(initial=0.0)) + float(np.abs(v).max(initial=0.0))
-    return ROUNDING_ULPS * np.finfo(np.float64).eps * size <= tol
-
-
-def _claimed_cost_holds(matched_costs, assignment, tol, rtol) -> bool:
-    """``assignment.cost`` is the matched pairs' longest (``BOTTLENECK``, within ``tol``) or total
-    (within ``rtol`` of the total's size)."""
+def _claimed_cost_holds(matched_costs, assignment, rtol) -> bool:
+    """``assignment.cost`` is the matched pairs' longest (``BOTTLENECK``) or total, within ``rtol``
+    of its own size (at least 1)."""
     if assignment.objective is Objective.BOTTLENECK:
-        return abs(float(matched_costs.max(initial=0.0)) - assignment.cost) <= tol
+        longest = float(matched_costs.max(initial=0.0))
+        return abs(longest - assignment.cost) <= rtol * max(1.0, abs(longest))
     total = float(matched_costs.sum())
     return abs(total - assignment.cost) <= rtol * max(1.0, float(np.abs(matched_costs).sum()))
+
+
+def _checkable_allowances(u, v, matched_costs, rtol):
+    """The duals' rounding allowances (:func:`~swarmshape.assignment.reduced.dual_allowances`), or
+    None when their total exceeds ``rtol`` of the matching's cost: duals that large (a common
+    shift by 1e13, say) leave float64 no digits to certify the costs with."""
+    drone_allowance, slot_allowance = dual_allowances(u, v)
+    total = 2.0 * (float(drone_allowance.sum()) + float(slot_allowance.sum()))
+    if total > rtol * max(1.0, float(np.abs(matched_costs).sum())):
+        return None
+    return drone_allowance, slot_allowance
+
+
+def _label_tolerance(matched_costs, rtol) -> float:
+    """The sign conditions' allowance on a label: ``rtol`` times the mean matched cost's size (at least 1)."""
+    mean = float(np.abs(matched_costs).mean()) if matched_costs.size else 0.0
+    return rtol * max(1.0, mean)
 
 
 def _matched_pairs(assignment, n, m):
@@ -181,27 +201,26 @@ def verify_points(positions, slots, assignment: Assignment, *, rtol: float = 1e-
     """:func:`verify` over *all* pairs without the N×M matrix: O(N·M) time, O(N + M) memory.
 
     For every objective (dense or sparse, square or not) it checks the same conditions as
-    :func:`verify` — a valid matching, the claimed cost, dual feasibility ``C_ij - u_i - v_j >= -tol``
+    :func:`verify` — a valid matching, the claimed cost, dual feasibility ``C_ij - u_i - v_j >= -tol_ij``
     for every pair (a compiled loop over all slots per drone, computing ``C_ij`` from the
     coordinates), equality on matched pairs and the rectangular sign conditions. For
     ``bottleneck`` also: the claimed cost is the matching's longest move ``t``, no row-saturating
-    matching uses only pairs shorter than ``t - tol`` (Hopcroft–Karp over the implicit graph of
+    matching uses only pairs shorter than ``t - rtol · max(1, t)`` (Hopcroft–Karp over the implicit graph of
     those pairs, O(N·M) time per phase, O(N + M) memory; for ``t = 0`` no pair is shorter), and the
     duals are checked on the pairs within ``t`` only (the tie-break's allowance,
     ``t + rtol · max(1, t)``, as its solver's). The paper's transform builds the matrix and calls
     :func:`verify`.
 
-    Non-finite duals or claimed cost are a rejection (False), as are duals too large for float64
-    to check against the tolerance (see :func:`verify`).
+    Non-finite duals or claimed cost are a rejection (False); reduced costs are computed exactly
+    (see :func:`verify`).
 
     Parameters
     ----------
     positions : (N, 3) array_like — m;  slots : (M, 3) array_like — m
     assignment : Assignment
     rtol : float
-        Tolerance relative to the costs: ``tol = rtol · max(1, Ĉ)`` with ``Ĉ`` the largest cost any
-        pair can have (``(max_i |p_i - o| + max_j |s_j - o|)``, squared for ``sum_squared``; ``o``
-        the slots' mean), never to the duals, whose common shift is free.
+        Tolerance relative to each pair's own cost, ``tol_ij = rtol · max(1, C_ij)`` (m or m²),
+        never to the duals (whose common shift is free) nor to the largest cost.
 
     Returns
     -------
@@ -225,29 +244,25 @@ def verify_points(positions, slots, assignment: Assignment, *, rtol: float = 1e-
     squared = assignment.objective is Objective.SUM_SQUARED
     origin = slots.mean(axis=0)  # a common translation changes no cost and keeps the numbers small
     local_p, local_s = positions - origin, slots - origin
-    cost_scale = _largest_pair_cost(local_p, local_s, squared)
-    scale = rtol * max(1.0, cost_scale)
     gap = positions[assigned] - slots[slots_used]
     matched_costs = np.einsum("ij,ij->i", gap, gap)
     matched_costs = matched_costs if squared else np.sqrt(matched_costs)
-    if not _decidable(scale, cost_scale, u, v) or not _claimed_cost_holds(matched_costs, assignment, scale, rtol):
+    if not _claimed_cost_holds(matched_costs, assignment, rtol):
         return False
-    if np.abs(matched_costs - u[assigned] - v[slots_used]).max(initial=0.0) > scale:
+    allowances = _checkable_allowances(u, v, matched_costs, rtol)
+    if allowances is None:
+        return False
+    drone_allowance, slot_allowance = allowances
+    if assigned.size and relative_slack(matched_costs, u[assigned], v[slots_used],
+                                        drone_allowance[assigned] + slot_allowance[slots_used], matched=True).max() > rtol:
         return False
     longest = np.inf
     if assignment.objective is Objective.BOTTLENECK:
         longest = float(matched_costs.max(initial=0.0))
-        if _shorter_matching_exists(local_p, local_s, assignment, longest - scale):
+        if _shorter_matching_exists(local_p, local_s, assignment, longest - rtol * max(1.0, longest)):
             return False
         longest += rtol * max(1.0, longest)
-    worst, _ = all_pairs_violations(local_p, local_s, u, v, squared, scale, keep=1, longest=longest)
-    if worst.min() < -scale:
+    worst = worst_points_slack(local_p, local_s, u, v, allowances, squared, longest)
+    if worst.size and worst.min() < -rtol:
         return False
-    return _rectangular_signs(u, v, np.asarray(assignment.slot_of), slots_used, scale)
-
-
-def _largest_pair_cost(local_p, local_s, squared) -> float:
-    """An upper bound (within 2x) of every pair's cost: ``max |p| + max |s|`` (m), or its square (m²)."""
-    reach = float(np.sqrt(np.einsum("ij,ij->i", local_p, local_p).max())
-                  + np.sqrt(np.einsum("ij,ij->i", local_s, local_s).max()))
-    return reach * reach if squared else reach
+    return _rectangular_signs(u, v, np.asarray(assignment.slot_of), slots_used, _label_tolerance(matched_costs, rtol))

@@ -18,6 +18,8 @@ import numpy as np
 from numba import njit, prange
 from scipy.spatial import cKDTree
 
+from swarmshape.assignment.reduced import pair_cost
+
 __all__ = ["DistanceQueries", "LiftedQueries", "all_pairs_violations", "bounded_scan", "distance_violators", "keep_most_violated", "lifted_best",
            "VIOLATORS_PER_ROW"]
 
@@ -56,16 +58,10 @@ def _violations_kernel(positions, slots, u, v, squared, tol, rows, keep, longest
         best_values = np.full(keep, np.inf)
         best_slots = np.full(keep, -1, dtype=np.int64)
         smallest = np.inf
-        px, py, pz = positions[i, 0], positions[i, 1], positions[i, 2]
         for j in range(slots.shape[0]):
-            dx = px - slots[j, 0]
-            dy = py - slots[j, 1]
-            dz = pz - slots[j, 2]
-            c = dx * dx + dy * dy + dz * dz
-            if not squared:
-                c = np.sqrt(c)
-                if c > longest:
-                    continue
+            c = pair_cost(positions, i, slots, j, squared)
+            if c > longest:  # never for squared costs (longest is inf)
+                continue
             reduced = c - u[i] - v[j]
             if reduced < smallest:
                 smallest = reduced
