@@ -1,6 +1,7 @@
 """A ground: lost drones fall to it and rest there, and stay in the separation and altitude checks."""
 
 import json
+import re
 from pathlib import Path
 
 import numpy as np
@@ -84,6 +85,9 @@ def test_experiment_3_states_its_ground_and_its_lost_drones_rest_on_it(tmp_path,
     assert scenario.world.ground_z_m == 0.0
     out = tmp_path / "exp3"
     main(["run", str(ROOT / "scenarios" / "exp3-drone-loss.toml"), "--out", str(out), "--quiet", "--no-figures"])
+    table = capsys.readouterr().out  # the run's own table says what the check says (it showed only "pairs 0")
+    assert re.search(r"lost drones closer than 5 m to flying ones +2 pairs \(closest 1\.0\d m\)", table)
+    assert re.search(r"safety +FAIL: separation_falling", table)
     data = np.load(out / "trajectories.npz")
     lost = ~data["alive"][-1]
     assert lost.sum() == 15 and data["position_m"][..., 2].min() >= -1e-3  # flying drones dip by rounding only

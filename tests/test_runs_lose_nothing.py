@@ -73,6 +73,19 @@ def test_an_error_mid_run_is_a_failed_run_with_its_outputs(tmp_path, capsys, mon
     assert f"failed at t = 2.00 s: {type(error).__name__}" in capsys.readouterr().err
 
 
+def test_an_error_while_building_the_results_is_a_failed_run_not_bad_input(tmp_path, capsys, monkeypatch):
+    """A ValueError after the last step (building the result) exited 2, the code for a bad scenario."""
+    import swarmshape.sim.loop as loop
+
+    def broken(*args, **kwargs):
+        raise ValueError("a summary figure is NaN")
+
+    monkeypatch.setattr(loop, "_result", broken)
+    assert _run(tmp_path / "run", "memory") == 1
+    err = capsys.readouterr().err
+    assert "simulated to t = 4.00 s, but its results could not be built: ValueError: a summary figure is NaN" in err
+
+
 def test_the_library_keeps_the_partial_run_and_the_cause(monkeypatch):
     _fail_matching_at(monkeypatch, 0.0, lambda: RuntimeError("no matching"))  # before the first frame
     with pytest.raises(SimulationError) as stopped:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import signal
 import sys
 import threading
@@ -40,6 +41,7 @@ def summary_table(summary: dict) -> str:
     rows.append((f"follower {tracked['id']} convergence x/y/z", f"{conv} s"))
     rows.append(("min separation", f"{summary['min_separation_m']:.2f} m at t = {summary['min_separation_at_s']:.2f} s"))
     rows.append((f"pairs closer than {summary['safety_distance_m']:g} m", summary["close_pairs"]))
+    rows += _safety_rows(summary)
     rows.append(("reassignments", summary["reassignments"]))
     rows.append(("assignment solve", f"mean {summary['assignment_solve_ms']['mean']:.3f} ms, "
                                      f"max {summary['assignment_solve_ms']['max']:.3f} ms"))
@@ -59,6 +61,24 @@ def summary_table(summary: dict) -> str:
     rows.append(("wall time", f"{summary['wall_time_s']:.2f} s for {summary['duration_s']:g} s simulated"))
     width = max(len(k) for k, _ in rows)
     return "\n".join(f"  {k:<{width}}  {v}" for k, v in rows)
+
+
+def _safety_rows(summary: dict) -> list:
+    """The lost drones' closest approach to flying ones (not among the flying pairs above) and the
+    safety verdict with the checks that failed, as ``swarmshape check`` gives them."""
+    safety = summary.get("safety")
+    if safety is None:
+        return []
+    rows = []
+    falling = safety.get("falling")
+    if falling is not None:
+        closest = falling["min_separation_m"]
+        shown = "-" if not math.isfinite(closest) else f"{closest:.2f} m"
+        rows.append((f"lost drones closer than {summary['safety_distance_m']:g} m to flying ones",
+                     f"{falling['close_pairs']} pairs (closest {shown})"))
+    failed = [name for name, passed in safety["checks"].items() if not passed]
+    rows.append(("safety", "PASS" if not failed else "FAIL: " + ", ".join(failed) + " (details: swarmshape check)"))
+    return rows
 
 
 def _progress_bar(scenario):
@@ -114,6 +134,9 @@ def run(args) -> int:
     try:
         result = simulate(scenario, progress=progress, record=args.record, recording_path=out / "trajectories.h5")
     except SimulationError as error:
+        if error.partial is None:  # nothing to write: the results themselves could not be built
+            print(f"swarmshape: {args.scenario}: {error}", file=sys.stderr)
+            return 1
         print(f"swarmshape: {args.scenario}: {error}; writing what was simulated", file=sys.stderr)
         result, status = error.partial, (130 if error.interrupted else 1)
     except (ScenarioError, ValueError) as error:

@@ -262,7 +262,12 @@ def simulate(scenario: Scenario, *, progress=None, recorder=None, record: str = 
                 _record(history, setup, run, t)
             except OSError:
                 pass
-        result = _result(setup, run, history, path_length, wall_start, error)
+        try:
+            result = _result(setup, run, history, path_length, wall_start, error)
+        except Exception as failure:  # the run was simulated: never taken for bad input (exit 2)
+            stopped = SimulationError(f"simulated to t = {t:.2f} s, but its results could not be built: "
+                                      f"{type(failure).__name__}: {failure}")
+            raise stopped from failure
     if result.stop_reason is not None:
         error = error or SimulationError(result.stop_reason)
         error.partial = result
