@@ -33,3 +33,32 @@ def test_hysteresis_compares_metres_of_the_objectives_own_norm(objective, gain_m
     assert held_after_move(objective, gain_m + 0.5)      # gain below the hysteresis: keep the slots
     assert not held_after_move(objective, gain_m - 0.5)  # gain above it: switch
     assert not held_after_move(objective, 0.0)
+
+
+def test_the_first_solve_after_a_plan_starts_from_the_plans_matching(monkeypatch):
+    """After :meth:`adopt` the next solve of that problem was cold (2.4 s at 16,000 drones); it now
+    starts from the adopted matching, then warm-starts as before, and a new problem is cold."""
+    import swarmshape.sim.matching_policy as policy_module
+
+    calls = []
+    real = policy_module.assign
+
+    def recording(*args, **kwargs):
+        calls.append({k: kwargs.get(k) for k in ("warm_start", "initial_matching")})
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(policy_module, "assign", recording)
+    rng = np.random.default_rng(4)
+    slots = rng.normal(0.0, 20.0, (30, 3))
+    planned = rng.permutation(30)  # any matching: the solve must still be exact
+    policy = MatchingPolicy(AssignmentConfig(objective="sum"), 31)
+    followers = np.arange(1, 31)
+    policy.adopt(0.0, ("v", 30), followers, planned)
+    positions = slots[planned] + rng.normal(0.0, 3.0, (30, 3))
+    kept = policy.update(0.1, ("v", 30), followers, positions, slots)
+    assert calls[0]["initial_matching"].tolist() == planned.tolist() and calls[0]["warm_start"] is None
+    assert kept.tolist() == real(positions, slots).slot_of.tolist()
+    policy.update(0.2, ("v", 30), followers, positions, slots)
+    assert calls[1]["warm_start"] is not None and calls[1]["initial_matching"] is None
+    policy.update(0.3, ("circle", 30), followers, positions, slots)
+    assert calls[2] == {"warm_start": None, "initial_matching": None}

@@ -43,7 +43,8 @@ class MatchingPolicy:
 
     ``key`` identifies the problem (formation name and the ids of the followers): while it stays
     the same, solves are warm-started (policy ``every_step``) or skipped (``on_change``); when it
-    changes, the next solve is cold. Slot changes of followers present before and after are logged.
+    changes, the next solve is cold, except right after :meth:`adopt`, where it starts from the
+    adopted matching. Slot changes of followers present before and after are logged.
 
     Hysteresis (``config.hysteresis_m``, m): within the same problem a new optimum replaces the
     held matching only if it shortens :func:`distance_norm` (total, root-sum-square or longest
@@ -72,8 +73,14 @@ class MatchingPolicy:
         start = time.perf_counter()
         priority = slot_priority(targets) if len(positions) < len(targets) else None
         objective, transform = self.objective()
-        result = assign(positions, targets, objective=objective, transform=transform,
-                        slot_priority=priority, warm_start=self.previous if same_problem else None)
+        if same_problem:
+            begin = {"warm_start": self.previous}
+        elif self.key == ("adopted",) + tuple(key):  # the first solve after a plan starts from its matching
+            begin = {"initial_matching": self.slot_of[followers]}
+        else:
+            begin = {}
+        result = assign(positions, targets, objective=objective, transform=transform, slot_priority=priority,
+                        **begin)
         self.solve_seconds.append(time.perf_counter() - start)
         new = result.slot_of
         if same_problem and self.config.hysteresis_m > 0:
@@ -94,7 +101,9 @@ class MatchingPolicy:
         return self.config.objective, self.config.transform
 
     def adopt(self, t, key, followers, slot_of):
-        """Take a matching decided elsewhere (a planned safe transition); the next solve is cold."""
+        """Take a matching decided elsewhere (a planned safe transition); the next solve of the same
+        problem starts from it (``assign(..., initial_matching=)``: exact whatever it is, and as
+        fast as a warm start when the plan has put every drone on its slot)."""
         self.previous = None
         self._set(t, key, followers, np.asarray(slot_of, dtype=np.int64))
         self.key = ("adopted",) + tuple(key)
