@@ -14,7 +14,9 @@ two requests are the same). Then each plan-* operation at ``--plan-size`` drones
 ``plan-takeoff`` and ``decompose`` on a take-off grid 2 m apart under a 3 m safety distance (the
 king's graph: 4 layers), ``plan-landing`` from a sphere shell over the grid (columns of drones
 closer than 3 m horizontally), ``plan-smart-rth`` from the sphere to the grid 3 m apart (drone ``i``
-of the sphere to home ``i`` of the grid, in the formations' own order). Then throughput of
+of the sphere to home ``i`` of the grid, in the formations' own order; with it the library's own
+planning time in this process on one thread, as a serve worker runs it, first and second call, so
+that what HTTP, JSON and the worker add is seen). Then throughput of
 ``--requests`` 1,000-drone ``match-points`` calls from ``--clients`` concurrent clients, and a check
 that the server still answers correctly after bad requests.
 
@@ -90,6 +92,27 @@ def describe(endpoint, answer):
         return (f"last arrival {answer['total_duration']:.1f} s, clearance {answer['clearance']:.3f} m, "
                 f"{sum(map(len, answer['inner_points'])):,} inner points")
     return f"last landing {answer['total_duration']:.1f} s"
+
+
+def rth_library_note(request):
+    """``plan_smart_rth`` on the request's points in this process, one thread (a serve worker's), twice."""
+    import numba
+
+    from swarmshape.shows import plan_smart_rth
+
+    threads = numba.get_num_threads()
+    numba.set_num_threads(1)
+    walls = []
+    try:
+        for _ in range(2):
+            start = time.perf_counter()
+            plan_smart_rth(request["source"], request["target"], max_velocity_xy_mps=request["max_velocity_xy"],
+                           max_velocity_z_mps=request["max_velocity_z"],
+                           max_acceleration_mps2=request["max_acceleration"], min_distance_m=request["min_distance"])
+            walls.append(time.perf_counter() - start)
+    finally:
+        numba.set_num_threads(threads)
+    return f"; library {walls[0]:.2f} s first, {walls[1]:.2f} s second (1 thread, in the benchmark's process)"
 
 
 def peak_mb(pid):
@@ -238,6 +261,8 @@ def main(argv=None):
             status, answer = post(root, f"operations/{endpoint}", request)
             wall = time.perf_counter() - start
             note = describe(endpoint, answer) if status == 200 else f"status {status}: {answer['detail']}"
+            if endpoint == "plan-smart-rth":
+                note += rth_library_note(request)
             print(f"{endpoint:<16} {args.plan_size:>6} {wall:8.2f} {peak_mb(server.pid):15.0f}  {note}", flush=True)
         source, target = points(1000, seed=1)
         expected = post(root, "operations/match-points", {"version": 1, "source": source, "target": target})[1]
