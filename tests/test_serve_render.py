@@ -239,3 +239,30 @@ def test_create_static_formation_refuses_what_it_cannot_sample(server, source, d
                                                              "angle": 30.0}}
     status, _, answer = call(server, "operations/create-static-formation", request)
     assert status == 400 and detail in answer["detail"]
+
+
+def test_transforms_and_group_colours_are_applied():
+    """A group's translate and an element's scale move the points (they were ignored: both squares
+    then sat on top of each other), and a path without a colour takes its group's."""
+    from swarmshape.shows.svg_points import svg_points
+
+    source = ('<svg xmlns="http://www.w3.org/2000/svg"><g transform="translate(100,0)" stroke="#00ff00">'
+              '<rect x="0" y="0" width="10" height="10" fill="none"/></g>'
+              '<rect x="0" y="0" width="5" height="5" transform="scale(2)" stroke="#0000ff" fill="none"/></svg>')
+    result = svg_points(source, 8, size=110.0, angle_deg=30.0)  # 8 corners: every point on one
+    across, up = result.points[:, 1], result.points[:, 0]  # drawing x, and -y, centred; scale 1 (extent 110)
+    green = (result.colors == [0, 255, 0]).all(axis=1)
+    blue = (result.colors == [0, 0, 255]).all(axis=1)
+    assert green.sum() == 4 and blue.sum() == 4
+    np.testing.assert_allclose(sorted(set(np.round(across[green], 9))), [45.0, 55.0])  # x 100..110, centred at 55
+    np.testing.assert_allclose(sorted(set(np.round(across[blue], 9))), [-55.0, -45.0])  # x 0..10 (scaled 2x)
+    np.testing.assert_allclose(sorted(set(np.round(up, 9))), [-5.0, 5.0])
+
+
+def test_an_unreadable_transform_is_one_line():
+    from swarmshape.shows.svg_points import svg_points
+
+    source = '<svg xmlns="http://www.w3.org/2000/svg"><rect width="5" height="5" transform="spin(3)"/></svg>'
+    with pytest.raises(ValueError, match=r"^source: not an SVG document svgpathtools can read") as error:
+        svg_points(source, 4)
+    assert "\n" not in str(error.value)

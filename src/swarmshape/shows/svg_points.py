@@ -1,12 +1,13 @@
 """Points sampled evenly along the paths of an SVG drawing: Skybrush Studio's ``create-static-formation``.
 
-The SVG is parsed by svgpathtools (``svgstr2paths``: ``path``, ``line``, ``polyline``, ``polygon``,
-``rect``, ``circle``, ``ellipse``; ``transform`` attributes are not applied). Every path's corners —
+The SVG is parsed by svgpathtools (``Document.from_svg_string`` and ``flattened_paths``: ``path``,
+``line``, ``polyline``, ``polygon``, ``rect``, ``circle``, ``ellipse``, in groups at any depth), with
+every ``transform`` of the element and of its groups applied (an unreadable transform is an error). Every path's corners —
 its ends, unless it is closed, and every node where the direction turns by more than ``angle_deg``
 — get a point first (when there are more corners than points, an even choice of them); the other
 points go to the pieces between corners in proportion to their length (largest remainders) and are
 spaced evenly by arc length inside each piece. Each point takes its path's colour: ``stroke``, else
-``fill`` (attribute or ``style``), as ``#rgb``, ``#rrggbb``, ``rgb(r, g, b)`` or a basic colour name;
+``fill`` (attribute or ``style``, the element's own, else its nearest group's), as ``#rgb``, ``#rrggbb``, ``rgb(r, g, b)`` or a basic colour name;
 white otherwise.
 
 Coordinates: the drawing is centred on its bounding box and scaled so that its larger extent is
@@ -42,7 +43,16 @@ class SvgPoints:
     corners: int
 
 
-def _colour(attributes: dict):
+def _colour(chain):
+    """The first colour that ``chain`` (the element's attributes, then its groups', innermost first) gives."""
+    for attributes in chain:
+        colour = _own_colour(attributes)
+        if colour is not None:
+            return colour
+    return (255, 255, 255)
+
+
+def _own_colour(attributes: dict):
     style = dict(part.split(":", 1) for part in attributes.get("style", "").split(";") if ":" in part)
     style = {k.strip(): v.strip() for k, v in style.items()}
     for key in ("stroke", "fill"):
@@ -58,7 +68,25 @@ def _colour(attributes: dict):
             return tuple(min(int(v), 255) for v in match.groups())
         if value in _NAMED:
             return _NAMED[value]
-    return (255, 255, 255)
+    return None
+
+
+def _drawn_paths(source: str):
+    """(path with every transform applied, the colour chain of its element) for each drawable element."""
+    from svgpathtools import Document
+    from svgpathtools.document import flattened_paths
+
+    document = Document.from_svg_string(source)
+    root = document.tree.getroot()
+    parents = {child: parent for parent in root.iter() for child in parent}
+    drawn = []
+    for path in flattened_paths(root, strict_transform_parsing=True):
+        chain, element = [], path.element
+        while element is not None:
+            chain.append(element.attrib)
+            element = parents.get(element)
+        drawn.append((path, chain))
+    return drawn
 
 
 def _pieces(path, angle_deg: float):
@@ -128,20 +156,18 @@ def svg_points(source: str, n: int, *, size: float = 100.0, angle_deg: float = 3
     from xml.etree.ElementTree import ParseError
     from xml.parsers.expat import ExpatError
 
-    from svgpathtools import svgstr2paths
-
     if not (isinstance(n, int) and 1 <= n <= MAX_SVG_POINTS):
         raise ValueError(f"n: must be an integer from 1 to {MAX_SVG_POINTS}, got {n!r}")
     if not (math.isfinite(size) and size > 0) or not math.isfinite(angle_deg):
         raise ValueError(f"size and angle: must be finite numbers, size positive (got {size!r}, {angle_deg!r})")
     try:
-        paths, attributes = svgstr2paths(source)
-    except (ParseError, ExpatError, ValueError, IndexError, KeyError, TypeError) as error:
+        drawn = _drawn_paths(source)
+    except (ParseError, ExpatError, ValueError, IndexError, KeyError, TypeError, AttributeError) as error:
         raise ValueError(f"source: not an SVG document svgpathtools can read ({type(error).__name__}: "
                          f"{str(error).splitlines()[0] if str(error) else ''})") from None
     runs, corners = [], []  # runs: (segments, colour, length); corners: (point, colour)
-    for path, attrs in zip(paths, attributes):
-        colour = _colour(attrs)
+    for path, chain in drawn:
+        colour = _colour(chain)
         pieces, ends = _pieces(path, float(angle_deg))
         runs += [(piece, colour, sum(s.length() for s in piece), not ends) for piece in pieces]
         corners += [(point, colour) for point in ends]
