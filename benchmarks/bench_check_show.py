@@ -1,7 +1,7 @@
 """check-show at the largest show's size, and the .skyc render of a 16,000-drone show.
 
 Run:  python benchmarks/bench_check_show.py [--drones 22580] [--minutes 10] [--render-drones 16000]
-      [--skip-check] [--skip-render] [--folder runs/bench-check-show]
+      [--plot-drones 2000 16000] [--skip-check] [--skip-render] [--skip-plot] [--folder runs/bench-check-show]
 
 1. **check-show**: a synthetic show of ``--drones`` drones for ``--minutes`` minutes, keyframes at
    4 fps, straight between keyframes (as a zipped CSV show is flown): a carpet of drones 4 m apart
@@ -18,6 +18,10 @@ Run:  python benchmarks/bench_check_show.py [--drones 22580] [--minutes 10] [--r
    the second of two runs). Target <= 30 s. Then ``swarmshape check-show`` of the written file, end
    to end (its Bézier curves, reading included). The morph is a CAPT blend (squared-distance optimal
    matching, all drones on one schedule), so the drones stay more than 3 m apart.
+3. **plot**: the validation plots (``render``'s ``plot`` output, the plugin's default pages
+   ``stats,pos,vel,drift,nn`` at 4 samples per second) of the check-show carpet at each of
+   ``--plot-drones`` drones for ``--minutes`` minutes: time (the continuous check excluded, it is
+   part 1's) and the PDF's size.
 """
 
 from __future__ import annotations
@@ -169,6 +173,25 @@ def bench_render(args) -> dict:
     return {"seconds": elapsed, "bytes": out.stat().st_size, "check_seconds": checked}
 
 
+def bench_plot(args) -> dict:
+    from swarmshape.shows.render import RenderShow
+    from swarmshape.viz.show_plots import validation_plots
+
+    figures = {}
+    for drones in args.plot_drones:
+        times, frames, names = carpet_and_crossers(drones, args.minutes)
+        show = show_from_frames(names, times, frames)
+        del frames
+        check = check_show(show)
+        started = time.perf_counter()
+        pdf = validation_plots(RenderShow(show, (None,) * show.n_drones), check, "stats,pos,vel,drift,nn", 4)
+        elapsed = time.perf_counter() - started
+        print(f"plot: {drones:,} drones x {args.minutes:g} min: {elapsed:.1f} s, PDF {len(pdf) / 1e6:.2f} MB; "
+              f"peak {peak_mb():,.0f} MB")
+        figures[drones] = {"seconds": elapsed, "bytes": len(pdf)}
+    return figures
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--drones", type=int, default=22580)
@@ -177,6 +200,8 @@ def main(argv=None):
     parser.add_argument("--folder", type=Path, default=Path("runs/bench-check-show"))
     parser.add_argument("--skip-check", action="store_true")
     parser.add_argument("--skip-render", action="store_true")
+    parser.add_argument("--plot-drones", type=int, nargs="+", default=[2000, 16000])
+    parser.add_argument("--skip-plot", action="store_true")
     args = parser.parse_args(argv)
     args.folder.mkdir(parents=True, exist_ok=True)
     figures = {}
@@ -184,6 +209,8 @@ def main(argv=None):
         figures["check"] = bench_check(args)
     if not args.skip_render:
         figures["render"] = bench_render(args)
+    if not args.skip_plot:
+        figures["plot"] = bench_plot(args)
     return figures
 
 

@@ -46,7 +46,7 @@ def test_version_gates_plan_takeoff_and_limits_list_what_is_served(server):  # n
     status, _, limits = call(server, "queries/limits")
     assert status == 200 and limits["num_drones"] >= 25_000 and limits["num_drones"] == MAX_POINTS
     assert set(limits["features"]) == set(FEATURES) >= {"plan-takeoff", "plan-landing", "plan-smart-rth", "decompose"}
-    assert set(limits["export_formats"]) == {"skyc", "csv"}  # no plots claimed
+    assert set(limits["export_formats"]) == {"skyc", "csv", "plot"}
 
 
 def test_plan_takeoff_groups_are_apart_fewest_proven_and_less_downwash(server):  # noqa: F811
@@ -278,7 +278,8 @@ def test_too_many_points_are_refused_before_any_work(server):  # noqa: F811
 
 def test_what_is_not_served_says_why(server):  # noqa: F811
     status, _, answer = call(server, "operations/render", {"input": {"format": "json", "data": {}},
-                                                          "output": {"format": "plot"}})
-    assert status == 400 and "'plot' (validation plots as PDF) is not served" in answer["detail"]
+                                                          "output": {"format": "dac"}})
+    assert status == 400 and "'dac' is not served (swarmshape serve renders 'skyc', 'csv' and 'plot')" \
+        in answer["detail"]
     status, _, answer = call(server, "operations/no-such-thing", {"version": 1})
     assert status == 400 and "not provided by swarmshape serve" in answer["detail"]

@@ -266,3 +266,51 @@ def test_an_unreadable_transform_is_one_line():
     with pytest.raises(ValueError, match=r"^source: not an SVG document svgpathtools can read") as error:
         svg_points(source, 4)
     assert "\n" not in str(error.value)
+
+
+def plot_request(t, positions, plots="stats,pos,vel,drift,nn"):
+    """As ``generate_plots()`` in sbstudio/api/studio.py builds it: no lights, no environment."""
+    drones = [{"type": "generic", "settings": {"name": f"Drone {i + 1}", "trajectory": trajectory(t, p, 2)}}
+              for i, p in enumerate(positions)]
+    return {"input": {"format": "json", "data": {
+        "version": 1, "settings": {"cues": {"items": [{"time": 5.0, "name": "cue"}], "version": 1},
+                                   "validation": VALIDATION},
+        "swarm": {"drones": drones}, "meta": {}}},
+        "output": {"format": "plot", "parameters": {"plots": plots, "fps": 4, "single_file": True}}}
+
+
+def test_plot_answers_a_pdf_with_a_page_per_plot(server):  # noqa: F811
+    t, positions = samples()
+    status, headers, body = post_bytes(server, "operations/render", plot_request(t, positions))
+    assert status == 200 and headers.get_content_type() == "application/pdf" and body.startswith(b"%PDF")
+    assert body.count(b"/Type /Page\n") + body.count(b"/Type /Page ") + body.count(b"/Type /Page>") == 5
+    status, _, body = post_bytes(server, "operations/render", plot_request(t, positions, "stats,indiv"))
+    assert status == 200 and body.count(b"/Type /Page\n") + body.count(b"/Type /Page ") \
+        + body.count(b"/Type /Page>") == 1 + 6  # the report, then one page per drone
+
+
+def test_a_plot_name_the_server_does_not_know_is_a_400(server):  # noqa: F811
+    t, positions = samples()
+    status, _, answer = call(server, "operations/render", plot_request(t, positions, "stats,heatmap"))
+    assert status == 400 and "parameters.plots: 'heatmap' is not a plot" in answer["detail"]
+
+
+def test_the_plotted_series_are_the_samples_own_figures():
+    """What the pages draw, against brute force on the same samples: the closest pair, the fastest
+    horizontal speed and the altitude band."""
+    from swarmshape.shows import parse_render_show
+    from swarmshape.viz.show_plots import sample_times, swarm_series
+
+    t, positions = samples(n_drones=7, spacing=3.5)
+    shown = parse_render_show(plot_request(t, positions)["input"]["data"], mode="draft")
+    times = sample_times(shown.show, 4)
+    series = swarm_series(shown.show, times, keep=3)
+    flown = shown.show.positions_at(times)  # (N, T, 3)
+    gaps = np.linalg.norm(flown[:, None] - flown[None, :], axis=-1)
+    gaps[np.arange(7), np.arange(7)] = np.inf
+    np.testing.assert_allclose(series["closest"], gaps.min(axis=(0, 1)), rtol=1e-12)
+    speed = np.hypot(*np.moveaxis(np.diff(flown[..., :2], axis=1), -1, 0)) / np.diff(times)
+    np.testing.assert_allclose(series["speed_max"][1:], speed.max(axis=0), rtol=1e-12)
+    np.testing.assert_allclose(series["low"][:, 2], flown[..., 2].min(axis=0))
+    np.testing.assert_allclose(series["high"][:, 2], flown[..., 2].max(axis=0))
+    assert series["kept_position"].shape == (3, times.size, 3)

@@ -56,9 +56,8 @@ operation, points, status, seconds (never bodies or keys).
 take-off calls ``operations/plan-takeoff`` (downwash minimised) instead of ``operations/decompose``
 (``plan_takeoff_with_api`` in ``sbstudio/plugin/operators/takeoff.py``). We serve both, so we report
 2.43.0, the lowest version with which the plugin uses every planning operation served here; render
-(.skyc and CSV) and SVG formations are served too, validation plots (``plot``, a PDF) are not —
-no version says "no plots", so that output answers a 400 naming what is missing, and
-``queries/limits`` lists exactly the features and export formats served.
+(.skyc, CSV and validation plots as a PDF, ``plot``: :mod:`swarmshape.viz.show_plots`) and SVG
+formations are served too, and ``queries/limits`` lists exactly the features and export formats served.
 """
 
 from __future__ import annotations
@@ -80,7 +79,7 @@ __all__ = ["create_app", "run_server", "MAX_POINTS", "MAX_BODY_BYTES", "MAX_REND
 API_VERSION = "2.43.0"
 FEATURES = ("match-points", "plan-transition", "plan-takeoff", "decompose", "plan-landing", "plan-smart-rth",
             "render", "multi-render", "create-static-formation")
-EXPORT_FORMATS = ("skyc", "csv")
+EXPORT_FORMATS = ("skyc", "csv", "plot")
 
 
 def request_log_line(record: dict, as_json: bool) -> str:

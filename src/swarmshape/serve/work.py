@@ -32,7 +32,7 @@ MAX_BODY_BYTES = 64 * 1024 * 1024
 #: 5 minutes at 4 samples per second as the plugin sends them (version 2, base64 float32) fit.
 MAX_RENDER_BYTES = 512 * 1024 * 1024
 RENDERS = ("render", "multi-render")
-OUTPUT_NAMES = {"skyc": "show.skyc", "csv": "show.zip"}
+OUTPUT_NAMES = {"skyc": "show.skyc", "csv": "show.zip", "plot": "show.pdf"}
 
 
 class Answer(NamedTuple):
@@ -159,12 +159,8 @@ def _output(spec, where: str):
     if not isinstance(spec, dict):
         raise BadRequest(f"{where}: must be an object with a format")
     fmt = spec.get("format")
-    if fmt == "plot":
-        raise BadRequest(f"{where}.format: 'plot' (validation plots as PDF) is not served by swarmshape serve; every "
-                         "render is checked in continuous time and the report comes with the .skyc "
-                         "(swarmshape/show-check.json inside it, and the X-Swarmshape-Show-Check header)")
     if fmt not in OUTPUT_NAMES:
-        raise BadRequest(f"{where}.format: {fmt!r} is not served (swarmshape serve renders 'skyc' and 'csv')")
+        raise BadRequest(f"{where}.format: {fmt!r} is not served (swarmshape serve renders 'skyc', 'csv' and 'plot')")
     parameters = spec.get("parameters") or {}
     if not isinstance(parameters, dict):
         raise BadRequest(f"{where}.parameters: must be an object")
@@ -211,6 +207,12 @@ def render(data: dict, multi: bool) -> Answer:
             check = check_show(shown.show)
         if fmt == "skyc":
             files.append((OUTPUT_NAMES[fmt], render_skyc(shown, check), "application/octet-stream"))
+        elif fmt == "plot":
+            from swarmshape.viz.show_plots import validation_plots
+
+            pdf = validation_plots(shown, check, parameters.get("plots", "stats,pos,vel,drift,nn"),
+                                   parameters.get("fps", 4))
+            files.append((OUTPUT_NAMES[fmt], pdf, "application/pdf"))
         else:
             files.append((OUTPUT_NAMES[fmt], render_csv(shown, parameters.get("fps", 4)), "application/zip"))
     verdict = check.lines(listed=3)
