@@ -208,7 +208,7 @@ def render(data: dict, multi: bool) -> Answer:
         if fmt == "skyc":
             files.append((OUTPUT_NAMES[fmt], render_skyc(shown, check), "application/octet-stream"))
         elif fmt == "plot":
-            from swarmshape.viz.show_plots import validation_plots
+            from swarmshape.viz import validation_plots
 
             pdf = validation_plots(shown, check, parameters.get("plots", "stats,pos,vel,drift,nn"),
                                    parameters.get("fps", 4))

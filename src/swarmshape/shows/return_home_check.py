@@ -16,7 +16,7 @@ import numpy as np
 from numba import njit
 
 from swarmshape.shows.return_home_blocks import in_blocks
-from swarmshape.shows.return_home_geometry import _point_segment
+from swarmshape.shows.return_home_geometry import point_segment
 
 __all__ = ["pair_rules", "piece_clearances", "timeline_clearance", "knot_of"]
 
@@ -28,7 +28,7 @@ __all__ = ["pair_rules", "piece_clearances", "timeline_clearance", "knot_of"]
 def _point_path(x, y, z, vertices, begin, end):
     best = np.inf
     for v in range(begin, end - 1):
-        best = min(best, _point_segment(x, y, z, vertices, v, v + 1))
+        best = min(best, point_segment(x, y, z, vertices, v, v + 1))
     if end - begin == 1:
         rx, ry, rz = vertices[begin, 0] - x, vertices[begin, 1] - y, vertices[begin, 2] - z
         best = np.sqrt(rx * rx + ry * ry + rz * rz)

@@ -14,15 +14,15 @@ from numba import njit
 
 __all__ = ["path_segments", "within"]
 
-_MOST_SEGMENTS = 2  # segments of one path (the model has two): bits of a pair's segment-pair mask
-_SEGMENT_PAIRS = _MOST_SEGMENTS * _MOST_SEGMENTS
+MOST_SEGMENTS = 2  # segments of one path (the model has two): bits of a pair's segment-pair mask
+SEGMENT_PAIRS = MOST_SEGMENTS * MOST_SEGMENTS
 
 
 # ----------------------------------------------------------------------------------------- distances
 
 
 @njit(cache=True, nogil=True)
-def _closest(p, k0, k1, m0, m1):
+def segment_closest(p, k0, k1, m0, m1):
     """Closest points of segments ``[p[k0], p[k1]]`` and ``[p[m0], p[m1]]`` (Ericson, Real-Time
     Collision Detection 5.1.9): parameters ``(s, t)`` and the squared distance."""
     d1x, d1y, d1z = p[k1, 0] - p[k0, 0], p[k1, 1] - p[k0, 1], p[k1, 2] - p[k0, 2]
@@ -55,7 +55,7 @@ def _closest(p, k0, k1, m0, m1):
 
 
 @njit(cache=True, nogil=True)
-def _point_segment(x, y, z, v, a, b):
+def point_segment(x, y, z, v, a, b):
     """Distance from ``(x, y, z)`` to the segment ``[v[a], v[b]]``."""
     dx, dy, dz = v[b, 0] - v[a, 0], v[b, 1] - v[a, 1], v[b, 2] - v[a, 2]
     dd = dx * dx + dy * dy + dz * dz
@@ -84,7 +84,7 @@ def within(cx, cy, cz, vx, vy, vz, radius, length):
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def _near_range(p, k0, ux, uy, uz, length, m0, m1, rho):
+def near_range(p, k0, ux, uy, uz, length, m0, m1, rho):
     """Interval of arc length ``σ`` along the segment from ``p[k0]`` in the unit direction ``u`` (0 to
     ``length`` > 0) whose points lie within ``rho`` of the segment ``[p[m0], p[m1]]``: convex, the
     union of the parts near either end (two spheres) and near the inside (a cylinder between its end
@@ -112,7 +112,7 @@ def _near_range(p, k0, ux, uy, uz, length, m0, m1, rho):
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def _near_lines(p, frames, g, h, k0, m0, rho):
+def near_lines(p, frames, g, h, k0, m0, rho):
     """Arc length intervals along segments ``g`` (from knot ``k0``) and ``h`` (from ``m0``), both of
     positive length, whose points lie within ``rho`` of the other segment's line (a cylinder about
     it): each holds the part within ``rho`` of the other segment. Near parallel: all of both."""
@@ -169,7 +169,7 @@ def path_segments(offsets, vertex_knots, vertex_offsets):
 
 
 @njit(cache=True, nogil=True)
-def _segment_frames(positions, seg_k0, seg_k1):
+def segment_frames(positions, seg_k0, seg_k1):
     """Per segment its unit direction and length (0 for a point, direction 0), and per piece its arc
     length range ``[piece_from, piece_to]`` along its segment."""
     frames = np.zeros((seg_k0.shape[0], 4))

@@ -19,7 +19,7 @@ import numpy as np
 from numba import njit
 
 from swarmshape.shows.return_home_blocks import in_blocks
-from swarmshape.shows.return_home_geometry import _MOST_SEGMENTS, _SEGMENT_PAIRS, _closest
+from swarmshape.shows.return_home_geometry import MOST_SEGMENTS, SEGMENT_PAIRS, segment_closest
 
 __all__ = ["close_drone_pairs", "CELL_FACTOR"]
 
@@ -183,7 +183,7 @@ def _bucket_pairs(lo, hi, busy, starts, members, positions, seg_k0, seg_k1, seg_
                   table, rho, tol):
     """The reports of buckets ``busy[lo:hi]``: per pair of segments of two drones closer than ``rho``
     with the midpoint of their closest points in the bucket, the first drone ``i`` and the key
-    ``j · _SEGMENT_PAIRS + bit`` (:func:`_merge_pairs`). :func:`_maybe_here` rejects most pairs
+    ``j · SEGMENT_PAIRS + bit`` (:func:`_merge_pairs`). :func:`_maybe_here` rejects most pairs
     first; the exact segment distance and midpoint (with the lower drone's segment first, the same
     in every bucket) decide the rest."""
     size, guess = 1, 0
@@ -226,7 +226,7 @@ def _bucket_pairs(lo, hi, busy, starts, members, positions, seg_k0, seg_k1, seg_
                 gx, gy = members[first + x], members[first + y]
                 g, h = (gx, gy) if owner[x] < owner[y] else (gy, gx)
                 p0, p1, q0, q1 = seg_k0[g], seg_k1[g], seg_k0[h], seg_k1[h]
-                s, t, d2 = _closest(positions, p0, p1, q0, q1)
+                s, t, d2 = segment_closest(positions, p0, p1, q0, q1)
                 if d2 >= exact2:
                     continue
                 mx = 0.5 * (positions[p0, 0] + s * (positions[p1, 0] - positions[p0, 0])
@@ -242,7 +242,7 @@ def _bucket_pairs(lo, hi, busy, starts, members, positions, seg_k0, seg_k1, seg_
                     grown_i, grown_j = np.empty(2 * m, dtype=np.int32), np.empty(2 * m, dtype=np.int32)
                     grown_i[:m], grown_j[:m] = out_i, out_j
                     out_i, out_j = grown_i, grown_j
-                out_i[m], out_j[m] = i, j * _SEGMENT_PAIRS + (g - drone_segs[i]) * _MOST_SEGMENTS + h - drone_segs[j]
+                out_i[m], out_j[m] = i, j * SEGMENT_PAIRS + (g - drone_segs[i]) * MOST_SEGMENTS + h - drone_segs[j]
                 m += 1
     return out_i[:m], out_j[:m]
 
@@ -250,8 +250,8 @@ def _bucket_pairs(lo, hi, busy, starts, members, positions, seg_k0, seg_k1, seg_
 @njit(cache=True, nogil=True)
 def _merge_pairs(first, keys, n):
     """Drone pairs sorted by (first, second), each once, with the mask of their close segment pairs
-    (bit ``a · _MOST_SEGMENTS + b``: segment ``a`` of the first drone, ``b`` of the second), from one
-    report per close segment pair (``keys``: second drone · _SEGMENT_PAIRS + bit)."""
+    (bit ``a · MOST_SEGMENTS + b``: segment ``a`` of the first drone, ``b`` of the second), from one
+    report per close segment pair (``keys``: second drone · SEGMENT_PAIRS + bit)."""
     starts = _starts(first, n)
     fill = starts[:-1].copy()
     ordered = np.empty(keys.shape[0], dtype=np.int32)
@@ -265,11 +265,11 @@ def _merge_pairs(first, keys, n):
     for i in range(n):
         run = np.sort(ordered[starts[i]:starts[i + 1]])
         for k in range(run.shape[0]):
-            j = run[k] // _SEGMENT_PAIRS
+            j = run[k] // SEGMENT_PAIRS
             if k == 0 or j != out_j[m - 1]:
                 out_i[m], out_j[m] = i, j
                 m += 1
-            mask[m - 1] |= np.int8(1) << (run[k] % _SEGMENT_PAIRS)
+            mask[m - 1] |= np.int8(1) << (run[k] % SEGMENT_PAIRS)
     return out_i[:m], out_j[:m], mask[:m]
 
 

@@ -21,7 +21,7 @@ from numba import njit
 
 from swarmshape.shows.return_home_blocks import in_blocks
 from swarmshape.shows.return_home_check import knot_of, pair_rules, piece_clearances, timeline_clearance
-from swarmshape.shows.return_home_geometry import _MOST_SEGMENTS, _SEGMENT_PAIRS, path_segments, within
+from swarmshape.shows.return_home_geometry import MOST_SEGMENTS, SEGMENT_PAIRS, path_segments, within
 from swarmshape.shows.return_home_grid import CELL_FACTOR, close_drone_pairs
 from swarmshape.shows.return_home_pieces import close_piece_triples
 
@@ -35,8 +35,8 @@ def close_path_pairs(times, positions, offsets, vertex_knots, vertex_offsets, li
     More than ``max_piece_pairs`` close piece pairs: ``ValueError`` (memory)."""
     n = offsets.shape[0] - 1
     seg_k0, seg_k1, seg_owner, drone_segs = path_segments(offsets, vertex_knots, vertex_offsets)
-    if np.diff(drone_segs).max() > _MOST_SEGMENTS or n * _SEGMENT_PAIRS >= 2 ** 31:
-        raise ValueError(f"plan-smart-rth: at most {_MOST_SEGMENTS} segments a path and {2 ** 31 // _SEGMENT_PAIRS:,} "
+    if np.diff(drone_segs).max() > MOST_SEGMENTS or n * SEGMENT_PAIRS >= 2 ** 31:
+        raise ValueError(f"plan-smart-rth: at most {MOST_SEGMENTS} segments a path and {2 ** 31 // SEGMENT_PAIRS:,} "
                          "drones are planned")
     slack = 1e-9 * (1.0 + limit + float(np.abs(positions).max()))  # rounding of knots off their segment
     first, second, mask = close_drone_pairs(positions, seg_k0, seg_k1, seg_owner, drone_segs, limit, slack)

@@ -16,8 +16,8 @@ import numpy as np
 from numba import njit
 
 from swarmshape.shows.return_home_blocks import in_blocks
-from swarmshape.shows.return_home_geometry import (_MOST_SEGMENTS, _closest, _near_lines, _near_range,
-                                                   _point_segment, _segment_frames)
+from swarmshape.shows.return_home_geometry import (MOST_SEGMENTS, segment_closest, near_lines, near_range,
+                                                   point_segment, segment_frames)
 
 __all__ = ["close_piece_triples"]
 
@@ -44,7 +44,7 @@ def _add_triples(positions, offsets, i, j, u, w, limit, total, keys, m):
             continue
         k = offsets[i] if x == 0 else offsets[i + 1] - 1
         px, py, pz = positions[k, 0], positions[k, 1], positions[k, 2]
-        if b >= 0 and _point_segment(px, py, pz, positions, b, b + 1) < limit:
+        if b >= 0 and point_segment(px, py, pz, positions, b, b + 1) < limit:
             keys[m] = (1 - x) * total + (b + 2)
             m += 1
         for y in range(2):
@@ -57,7 +57,7 @@ def _add_triples(positions, offsets, i, j, u, w, limit, total, keys, m):
     for y in range(2):
         if a >= 0 and holds_j & (1 << y):
             k = offsets[j] if y == 0 else offsets[j + 1] - 1
-            if _point_segment(positions[k, 0], positions[k, 1], positions[k, 2], positions, a, a + 1) < limit:
+            if point_segment(positions[k, 0], positions[k, 1], positions[k, 2], positions, a, a + 1) < limit:
                 keys[m] = (a + 2) * total + (1 - y)
                 m += 1
     return m
@@ -68,9 +68,9 @@ def _pieces_near(positions, frames, piece_from, piece_to, g, k0, k1, m0, m1, rho
     """First and last piece (knot indices) of segment ``g`` (knots ``k0..k1``) meeting the part of it
     within ``rho`` of the segment ``[m0, m1]`` (last < first when none)."""
     if k1 == k0:
-        near = _point_segment(positions[k0, 0], positions[k0, 1], positions[k0, 2], positions, m0, m1) < rho
+        near = point_segment(positions[k0, 0], positions[k0, 1], positions[k0, 2], positions, m0, m1) < rho
         return (k0, k0) if near else (k0, k0 - 1)
-    lo, hi = _near_range(positions, k0, frames[g, 0], frames[g, 1], frames[g, 2], frames[g, 3], m0, m1, rho)
+    lo, hi = near_range(positions, k0, frames[g, 0], frames[g, 1], frames[g, 2], frames[g, 3], m0, m1, rho)
     return _pieces_in(piece_from, piece_to, k0, k1, lo, hi, slack)
 
 
@@ -114,11 +114,11 @@ def _triples(lo, hi, first, second, mask, positions, offsets, seg_k0, seg_k1, dr
             if not bits & 1:
                 bits, bit = bits >> 1, bit + 1
                 continue
-            g, h = drone_segs[i] + bit // _MOST_SEGMENTS, drone_segs[j] + bit % _MOST_SEGMENTS
+            g, h = drone_segs[i] + bit // MOST_SEGMENTS, drone_segs[j] + bit % MOST_SEGMENTS
             bits, bit = bits >> 1, bit + 1
             a0, a1, b0, b1 = seg_k0[g], seg_k1[g], seg_k0[h], seg_k1[h]
             if a1 > a0 and b1 > b0:  # both move: the cylinders' ranges, one solve
-                s0, s1, t0, t1 = _near_lines(positions, frames, g, h, a0, b0, rho)
+                s0, s1, t0, t1 = near_lines(positions, frames, g, h, a0, b0, rho)
                 u_first, u_last = _pieces_in(piece_from, piece_to, a0, a1, s0, s1, slack)
                 w_first, w_last = _pieces_in(piece_from, piece_to, b0, b1, t0, t1, slack)
             else:
@@ -134,7 +134,7 @@ def _triples(lo, hi, first, second, mask, positions, offsets, seg_k0, seg_k1, dr
                     v_first, v_last = max(v_first, w_first), min(v_last, w_last)
                 for w in range(v_first, v_last + 1):
                     w1 = w if b1 == b0 else w + 1
-                    if np.sqrt(_closest(positions, u, u1, w, w1)[2]) < limit:
+                    if np.sqrt(segment_closest(positions, u, u1, w, w1)[2]) < limit:
                         pieces += 1
                         if count + 9 > keys.shape[0]:
                             grown = np.empty(2 * keys.shape[0], dtype=np.int64)
@@ -169,7 +169,7 @@ def close_piece_triples(first, second, mask, positions, offsets, seg_k0, seg_k1,
     """Per drone pair: the number of close piece pairs, and the codes ``(a, b)`` of its forbidden
     intervals (a piece by its first knot counted from the drone's first, -1 hover at the source, -2
     at home; :func:`knot_of`; int16 while paths have fewer knots), sorted, CSR by pair."""
-    frames, piece_from, piece_to = _segment_frames(positions, seg_k0, seg_k1)
+    frames, piece_from, piece_to = segment_frames(positions, seg_k0, seg_k1)
     code_type = np.empty(0, dtype=np.int16 if np.diff(offsets).max() < 2 ** 15 else np.int32)
     pieces = np.empty(first.size, dtype=np.int32)
     counts = np.empty(first.size, dtype=np.int32)
