@@ -17,7 +17,7 @@ from hypothesis import strategies as st
 
 import swarmshape.assignment.sparse.bottleneck as bottleneck
 from swarmshape.assignment import SPARSE_MIN_DRONES, Objective, assign, cost_matrix, verify, verify_points
-from swarmshape.assignment.reduced import dual_allowances, relative_slack, worst_points_slack
+from swarmshape.assignment.reduced import reduced_costs, row_least_reduced
 from swarmshape.assignment.sparse import saturates_within
 from swarmshape.model.formations import grid_formation, sphere_formation
 
@@ -216,22 +216,95 @@ def test_the_reduced_cost_is_the_exact_difference(cost, u, v):
     plain expression can be wrong in every digit (``u`` and ``v`` cancelling)."""
     from fractions import Fraction
 
-    exact = (Fraction(cost) - Fraction(u) - Fraction(v)) / max(1, Fraction(cost))
-    got = relative_slack(np.array([cost]), np.array([u]), np.array([v]))[0]
+    exact = Fraction(cost) - Fraction(u) - Fraction(v)
+    got = reduced_costs(np.array([cost]), np.array([u]), np.array([v]))[0]
     assert abs(Fraction(got) - exact) <= 4 * np.finfo(float).eps * abs(exact) + Fraction(1, 10**300)
 
 
 @settings(max_examples=15, deadline=None)
 @given(seed=seeds, squared=st.booleans(), size=st.sampled_from([1.0, 1e3, 1e6]))
-def test_the_compiled_all_pairs_slack_equals_the_dense_one(seed, squared, size):
+def test_the_compiled_all_pairs_least_equals_the_dense_one(seed, squared, size):
     rng = np.random.default_rng(seed)
     positions, slots = rng.normal(0, size, (40, 3)), rng.normal(0, size, (50, 3))
     u, v = rng.normal(0, size**2 if squared else size, 40), rng.normal(0, size, 50)
-    allowances = dual_allowances(u, v)
     cost = cost_matrix(positions, slots, "sum_squared" if squared else "sum")
-    dense = relative_slack(cost, u[:, None], v[None, :], allowances[0][:, None] + allowances[1][None, :]).min(axis=1)
-    compiled = worst_points_slack(positions, slots, u, v, allowances, squared)
-    np.testing.assert_allclose(compiled, dense, rtol=1e-12, atol=1e-12)
+    dense = reduced_costs(cost, u[:, None], v[None, :]).min(axis=1)
+    compiled = row_least_reduced(positions, slots, u, v, squared)
+    np.testing.assert_allclose(compiled, dense, rtol=1e-12, atol=1e-12 * size**2)
+
+
+def both(positions, slots, result):
+    """(verify, verify_points) of ``result``."""
+    return (verify(cost_matrix(positions, slots, result.objective), result),
+            verify_points(positions, slots, result))
+
+
+def test_a_matching_through_a_forbidden_pair_never_verifies():
+    """Its cost is inf, and ``inf <= rtol · inf`` passed the claimed-cost test (review)."""
+    cost = np.array([[1.0, np.inf], [np.inf, 1.0]])
+    result = assign(np.zeros((2, 3)), np.eye(3)[:2])
+    forged = replace(result, slot_of=np.array([1, 0]), cost=0.0, drone_duals=np.zeros(2), slot_duals=np.zeros(2))
+    assert not verify(cost, forged)
+    assert not verify(cost, replace(forged, objective=Objective.BOTTLENECK))
+
+
+def test_a_far_pair_does_not_loosen_the_rectangular_sign_conditions():
+    """N < M: drone 0 sits on empty slot 2 but is sent 7.07 m to slot 1; N > M: the drone on a
+    slot is left spare. One 1,000 km pair made the label tolerance ±500 m² (review); the shortfall
+    now counts in the gap, which must stay within rtol of the total."""
+    far = [1.0e6, 0.0, 0.0]
+    positions = np.array([[0.0, 0.0, 0.0], far])
+    slots = np.array([[5.0, 5.0, 0.0], [0.0, 0.0, 1.0e6], [0.0, 0.0, 0.0]])
+    good = assign(positions, slots, objective="sum_squared")
+    assert good.slot_of[0] == 2 and all(both(positions, slots, good))
+    cost = cost_matrix(positions, slots, "sum_squared")
+    worse = np.array([0, 1])
+    u = cost[[0, 1], worse] - 0.0
+    forged = replace(good, slot_of=worse, cost=float(cost[[0, 1], worse].sum()), drone_duals=u,
+                     slot_duals=np.array([0.0, 0.0, -50.0]))
+    assert not any(both(positions, slots, forged))
+    spare_positions = np.array([[0.0, 0.0, 0.0], [20.0, 0.0, 0.0], far])
+    spare_slots = np.array([[0.0, 0.0, 0.0], [0.0, 0.0, 1.0e6]])
+    good = assign(spare_positions, spare_slots, objective="sum_squared")
+    assert good.slot_of[0] == 0 and all(both(spare_positions, spare_slots, good))
+    cost = cost_matrix(spare_positions, spare_slots, "sum_squared")
+    forged = replace(good, slot_of=np.array([-1, 0, 1]), cost=float(cost[1, 0] + cost[2, 1]),
+                     drone_duals=np.array([-400.0, 0.0, cost[2, 1] - cost[1, 0]]), slot_duals=np.array([cost[1, 0], cost[1, 0]]))
+    assert not any(both(spare_positions, spare_slots, forged))
+
+
+@pytest.mark.parametrize("n", [50, 999, 1000, 3000])
+def test_drones_on_their_slots_certify_for_squared_costs(n):
+    """A zero-cost matching's duals carry the centring terms |p̃|² (~1e4 each): their rounding,
+    tiny per pair, exceeded a budget of rtol · max(1, total) = 1e-9 (review: rejected at every N)."""
+    points = np.random.default_rng(n).uniform(0.0, 100.0, (n, 3))
+    for objective in ("sum_squared", "sum", "bottleneck"):
+        result = assign(points, points, objective=objective)
+        assert verify_points(points, points, result), objective
+    jittered = points + np.random.default_rng(1).normal(0.0, 0.05, points.shape)
+    assert verify_points(points, jittered, assign(points, jittered, objective="sum_squared"))
+
+
+@pytest.mark.parametrize("n", [3, 10])
+def test_a_small_problem_with_a_far_drone_certifies(n):
+    """The duals a far drone forces (~1e7 for pairs costing 0.1 m²) cannot be exact to 1e-9 of
+    each pair; the gap they leave is far below rtol of the total, so the result certifies (it was
+    rejected in every trial, review)."""
+    rng = np.random.default_rng(n)
+    slots = rng.uniform(0.0, 10.0, (n, 3))
+    positions = slots + rng.normal(0.0, 0.3, slots.shape)
+    positions = np.vstack([positions, [1.0e6, 0.0, 0.0]])
+    slots = np.vstack([slots, [5.0, 5.0, 20.0]])
+    for objective in ("sum_squared", "sum"):
+        assert all(both(positions, slots, assign(positions, slots, objective=objective))), objective
+
+
+def test_duals_given_as_lists_are_taken_as_arrays():
+    rng = np.random.default_rng(2)
+    positions, slots = rng.normal(0, 10, (6, 3)), rng.normal(0, 10, (6, 3))
+    result = assign(positions, slots)
+    listed = replace(result, drone_duals=result.drone_duals.tolist(), slot_duals=result.slot_duals.tolist())
+    assert all(both(positions, slots, listed))
 
 
 # --- 4. NaN costs, the claimed cost, n_slots ----------------------------------------------------
@@ -353,3 +426,16 @@ def test_the_bounds_hold_for_every_normal_run():
     assert bisection_bound(0.0, 0.0) >= 2 and bisection_bound(0.0, 1e308) < 2200  # float64's range
     assert bisection_bound(10.0, 20.0) == int(np.ceil(1 - np.log2(1e-7))) + 2
     assert strict_bound(96.0, 100.0, 0.5, 10**8) == 10 and strict_bound(0.0, 1.0, 0.0, 50) == 52
+
+
+@pytest.mark.parametrize("seed", [0, 2])
+def test_the_bottleneck_of_micrometre_clusters_ends_and_certifies(seed):
+    """Three clusters a few µm wide: the certificate's distances (centred coordinates) and the
+    graph's (raw) round differently across the threshold, so the same pairs were added and dropped
+    every round until the loop's bound (SolverLimitError on a valid problem, review)."""
+    rng = np.random.default_rng(seed)
+    centres = rng.uniform(-1, 1, (3, 3))
+    positions = centres[rng.integers(0, 3, SPARSE_MIN_DRONES + 200)] + rng.normal(0, 1e-6, (SPARSE_MIN_DRONES + 200, 3))
+    slots = centres[rng.integers(0, 3, SPARSE_MIN_DRONES + 200)] + rng.normal(0, 1e-6, (SPARSE_MIN_DRONES + 200, 3))
+    result = assign(positions, slots, objective="bottleneck")
+    assert verify_points(positions, slots, result)

@@ -3,21 +3,19 @@
 Both certificates, :func:`verify` (the matrix) and :func:`verify_points` (the coordinates), are
 sound by construction:
 
-* a NaN (or ``-inf``) cost is a ``ValueError`` naming the entry; ``+inf`` is a forbidden pair;
+* a NaN (or ``-inf``) cost is a ``ValueError`` naming the entry; ``+inf`` is a forbidden pair, and
+  a matching that uses one is a rejection;
 * non-finite duals or a non-finite claimed cost are a rejection (``False``), since every comparison
   with NaN is False and would otherwise pass every test;
-* each pair's tolerance is relative to *its own* cost, ``rtol · max(1, |C_ij|)``, not to the
-  largest cost (one drone 1,000 km away must not widen the others' tolerance), plus the float64
-  rounding of duals of that size, whose total must stay below ``rtol`` of the matching's cost (so
-  duals shifted by 1e13 cannot buy slack); the reduced costs ``C_ij - u_i - v_j`` are computed
-  exactly (two-sum, :mod:`swarmshape.assignment.reduced`), so no duals can pass by rounding;
+* what the duals fail by is added up into a bound on the optimality gap
+  (:mod:`swarmshape.assignment.reduced`): the slack of the matched pairs, each row's worst
+  violation over *all* slots, and the rectangular sign conditions' shortfall. The certificate
+  passes when that bound is at most ``rtol · Σ max(1, |C_i,ours(i)|)``, i.e. the total is within
+  ``rtol`` of the optimum relative to the costs (a floor of 1 m or m² per matched pair), never to
+  the duals; every reduced cost is computed exactly (two-sum), so no duals pass by rounding and a
+  common dual shift counts for exactly the rounding it causes;
 * the claimed ``cost`` is checked against the matched costs, ``n_slots`` against the problem;
 * the bottleneck's "nothing shorter" test handles a zero threshold (no pair is shorter than 0).
-
-A passing certificate proves, for any other complete matching ``σ``,
-``cost(ours) - cost(σ) <= rtol · (Σ max(1, C_ours) + Σ max(1, C_σ) + max(1, cost(ours)) + 2·M·max(1, C̄))``
-with ``C̄`` the mean matched cost (the last term is the rectangular sign conditions' allowance):
-a bound relative to the costs alone.
 """
 
 from __future__ import annotations
@@ -27,7 +25,7 @@ import numpy as np
 from swarmshape.assignment.api import Assignment, validate_points
 from swarmshape.assignment.costs import Objective, Transform, cost_matrix, paper_weights
 from swarmshape.assignment.dense import has_matching_below
-from swarmshape.assignment.reduced import dual_allowances, relative_slack, worst_points_slack
+from swarmshape.assignment.reduced import reduced_costs, row_least_reduced
 from swarmshape.assignment.sparse import saturates_within
 
 __all__ = ["verify", "verify_points"]
@@ -85,34 +83,32 @@ def verify(cost, assignment: Assignment, *, rtol: float = 1e-9) -> bool:
     if matched is None or not _finite_claims(assignment):
         return False
     assigned, slots_used = matched
-    u, v, slot_of = assignment.drone_duals, assignment.slot_duals, assignment.slot_of
+    u, v, slot_of = _duals(assignment) + (assignment.slot_of,)
     allowed = np.isfinite(cost)  # +inf: a forbidden pair
     objective_costs = cost[assigned, slots_used]  # the claimed cost's units (distances for the paper's transform)
     if assignment.transform is Transform.PAPER:
         cost = np.where(allowed, -paper_weights(cost), np.inf)
-    if not _claimed_cost_holds(objective_costs, assignment, rtol):
-        return False
+    if not np.isfinite(objective_costs).all() or not _claimed_cost_holds(objective_costs, assignment, rtol):
+        return False  # a forbidden pair matched, or a cost that is not the matching's
     if assignment.objective is Objective.BOTTLENECK:
         longest = float(objective_costs.max()) if assigned.size else 0.0
         if has_matching_below(cost, longest - rtol * max(1.0, longest)):
             return False
-        cost = np.where(cost <= longest + rtol * max(1.0, longest), cost, np.inf)
-    allowances = _checkable_allowances(u, v, objective_costs, rtol)
-    if allowances is None:
-        return False
-    drone_allowance, slot_allowance = allowances
-    slack = relative_slack(cost, u[:, None], v[None, :], drone_allowance[:, None] + slot_allowance[None, :])
-    if slack.size and slack.min() < -rtol:
-        return False
-    if assigned.size and relative_slack(cost[assigned, slots_used], u[assigned], v[slots_used],
-                                        drone_allowance[assigned] + slot_allowance[slots_used], matched=True).max() > rtol:
-        return False
-    return _rectangular_signs(u, v, slot_of, slots_used, _label_tolerance(objective_costs, rtol))
+        cost = np.where(cost <= _tie_limit(longest), cost, np.inf)
+    reduced = reduced_costs(cost, u[:, None], v[None, :])
+    least = reduced.min(axis=1) if m else np.zeros(n)
+    gap = _gap_bound(least, reduced[assigned, slots_used], u, v, slot_of, slots_used)
+    return gap <= _allowed_gap(cost[assigned, slots_used], rtol)
 
 
 def _require_duals(assignment):
     if assignment.drone_duals is None or assignment.slot_duals is None:
         raise ValueError("assignment: has no duals (made with slot_priority), cannot be certified")
+
+
+def _duals(assignment):
+    """The duals as float64 arrays (a list is taken as given)."""
+    return np.asarray(assignment.drone_duals, float), np.asarray(assignment.slot_duals, float)
 
 
 def _cost_input(cost):
@@ -129,7 +125,7 @@ def _cost_input(cost):
 
 def _finite_claims(assignment) -> bool:
     """The duals and the claimed cost are finite numbers (NaN would pass every ``<`` test unseen)."""
-    u, v = np.asarray(assignment.drone_duals, float), np.asarray(assignment.slot_duals, float)
+    u, v = _duals(assignment)
     return bool(np.isfinite(u).all() and np.isfinite(v).all() and np.isfinite(assignment.cost))
 
 
@@ -143,27 +139,38 @@ def _claimed_cost_holds(matched_costs, assignment, rtol) -> bool:
     return abs(total - assignment.cost) <= rtol * max(1.0, float(np.abs(matched_costs).sum()))
 
 
-def _checkable_allowances(u, v, matched_costs, rtol):
-    """The duals' rounding allowances (:func:`~swarmshape.assignment.reduced.dual_allowances`), or
-    None when their total exceeds ``rtol`` of the matching's cost: duals that large (a common
-    shift by 1e13, say) leave float64 no digits to certify the costs with."""
-    drone_allowance, slot_allowance = dual_allowances(u, v)
-    total = 2.0 * (float(drone_allowance.sum()) + float(slot_allowance.sum()))
-    if total > rtol * max(1.0, float(np.abs(matched_costs).sum())):
-        return None
-    return drone_allowance, slot_allowance
+def _tie_limit(longest: float) -> float:
+    """The bottleneck tie-break's pairs: up to the matching's own longest move, plus its rounding
+    (the solvers keep every pair within their threshold; ``rtol`` more would admit matchings that
+    are longer than the optimum and cheaper, which the solver rightly did not consider)."""
+    return longest + 16 * np.finfo(np.float64).eps * max(1.0, abs(longest))
 
 
-def _label_tolerance(matched_costs, rtol) -> float:
-    """The sign conditions' allowance on a label: ``rtol`` times the mean matched cost's size (at least 1)."""
-    mean = float(np.abs(matched_costs).mean()) if matched_costs.size else 0.0
-    return rtol * max(1.0, mean)
+def _gap_bound(least, matched_reduced, u, v, slot_of, slots_used) -> float:
+    """An upper bound of ``cost(ours) - cost(σ)`` over every complete matching ``σ`` (LP duality):
+    the matched pairs' slack, each row's worst violation, and the rectangular sign shortfall
+    (N < M: unmatched slots' labels must be 0 and matched ones <= 0; N > M: the same for drones)."""
+    n, m = u.size, v.size
+    gap = float(np.abs(matched_reduced).sum()) + float(np.maximum(0.0, -least).sum())
+    if n < m:
+        empty = np.ones(m, dtype=bool)
+        empty[slots_used] = False
+        gap += float(np.abs(v[empty]).sum()) + float(np.maximum(0.0, v[~empty]).sum())
+    elif n > m:
+        spare = np.asarray(slot_of) < 0
+        gap += float(np.abs(u[spare]).sum()) + float(np.maximum(0.0, u[~spare]).sum())
+    return gap
+
+
+def _allowed_gap(matched_costs, rtol) -> float:
+    """``rtol · Σ max(1, |C|)`` over the matched pairs: ``rtol`` of the total, at least ``rtol`` per pair."""
+    return rtol * float(np.maximum(1.0, np.abs(matched_costs)).sum())
 
 
 def _matched_pairs(assignment, n, m):
     """(drones, their slots) of a valid matching of ``min(n, m)`` pairs, or None (shape, range, repeats)."""
     slot_of = np.asarray(assignment.slot_of)
-    u, v = assignment.drone_duals, assignment.slot_duals
+    u, v = np.asarray(assignment.drone_duals), np.asarray(assignment.slot_duals)
     if slot_of.shape != (n,) or u.shape != (n,) or v.shape != (m,) or slot_of.dtype.kind not in "iu":
         return None
     if assignment.n_slots != m:
@@ -175,19 +182,6 @@ def _matched_pairs(assignment, n, m):
     if assigned.size != min(n, m) or np.unique(slots_used).size != slots_used.size:
         return None
     return assigned, slots_used
-
-
-def _rectangular_signs(u, v, slot_of, slots_used, scale) -> bool:
-    """The unmatched side's labels are 0 and that side's labels all <= 0 (rectangular problems)."""
-    n, m = u.size, v.size
-    if n < m:
-        empty = np.ones(m, dtype=bool)
-        empty[slots_used] = False
-        return bool(np.all(np.abs(v[empty]) <= scale) and np.all(v <= scale))
-    if n > m:
-        spare = slot_of < 0
-        return bool(np.all(np.abs(u[spare]) <= scale) and np.all(u <= scale))
-    return True
 
 
 def _shorter_matching_exists(positions, slots, assignment, threshold):
@@ -240,29 +234,22 @@ def verify_points(positions, slots, assignment: Assignment, *, rtol: float = 1e-
     if matched is None or not _finite_claims(assignment):
         return False
     assigned, slots_used = matched
-    u, v = assignment.drone_duals, assignment.slot_duals
+    u, v = _duals(assignment)
     squared = assignment.objective is Objective.SUM_SQUARED
     origin = slots.mean(axis=0)  # a common translation changes no cost and keeps the numbers small
     local_p, local_s = positions - origin, slots - origin
-    gap = positions[assigned] - slots[slots_used]
-    matched_costs = np.einsum("ij,ij->i", gap, gap)
+    moves = positions[assigned] - slots[slots_used]
+    matched_costs = np.einsum("ij,ij->i", moves, moves)
     matched_costs = matched_costs if squared else np.sqrt(matched_costs)
     if not _claimed_cost_holds(matched_costs, assignment, rtol):
-        return False
-    allowances = _checkable_allowances(u, v, matched_costs, rtol)
-    if allowances is None:
-        return False
-    drone_allowance, slot_allowance = allowances
-    if assigned.size and relative_slack(matched_costs, u[assigned], v[slots_used],
-                                        drone_allowance[assigned] + slot_allowance[slots_used], matched=True).max() > rtol:
         return False
     longest = np.inf
     if assignment.objective is Objective.BOTTLENECK:
         longest = float(matched_costs.max(initial=0.0))
         if _shorter_matching_exists(local_p, local_s, assignment, longest - rtol * max(1.0, longest)):
             return False
-        longest += rtol * max(1.0, longest)
-    worst = worst_points_slack(local_p, local_s, u, v, allowances, squared, longest)
-    if worst.size and worst.min() < -rtol:
-        return False
-    return _rectangular_signs(u, v, np.asarray(assignment.slot_of), slots_used, _label_tolerance(matched_costs, rtol))
+        longest = _tie_limit(longest)
+    least = row_least_reduced(local_p, local_s, u, v, squared, longest)
+    matched_reduced = reduced_costs(matched_costs, u[assigned], v[slots_used])
+    gap = _gap_bound(least, matched_reduced, u, v, assignment.slot_of, slots_used)
+    return gap <= _allowed_gap(matched_costs, rtol)

@@ -1,21 +1,24 @@
-"""Reduced costs ``C_ij - u_i - v_j`` computed without cancellation, relative to each pair's cost.
+"""Reduced costs ``C_ij - u_i - v_j`` computed exactly, and the optimality gap they prove.
 
-The certificates (:mod:`swarmshape.assignment.certify`) accept a pair when
-``C_ij - u_i - v_j >= -(rtol · max(1, |C_ij|) + a_ij)``: the tolerance of a pair is its own
-cost's, so a far-away drone whose costs are a million times the others' cannot widen the others'
-tolerance (one global ``rtol · max C`` let a random permutation hundreds of times worse pass).
-The difference is computed with error-free transformations (Knuth's two-sum): it is the exact
-difference of the three float64 numbers given, up to one rounding of the result, so no duals can
-pass by rounding, however large.
+The certificates (:mod:`swarmshape.assignment.certify`) do not compare each reduced cost with a
+tolerance; they add up what the duals fail by into a bound on the *optimality gap*. For any other
+complete matching ``σ`` (LP duality, ``r_ij = C_ij - u_i - v_j``):
 
-``a_ij = DUAL_ULPS · eps · (|u_i| + |v_j|)`` is the rounding that float64 duals of that size
-carry (a far drone makes the solver's duals ~1e7 for pairs costing 0.1 m², whose own tolerance
-is then below the duals' last digit). The certificates require the allowances' total,
-``2 · (Σ a_u + Σ a_v)``, to stay below ``rtol`` of the matching's cost, so duals made large for
-nothing (a common shift ``u + c``, ``v - c`` by 1e13) cannot buy slack: they are rejected.
-What a passing certificate proves, for any other complete matching ``σ`` of a square problem:
-``cost(ours) - cost(σ) <= rtol · (Σ_ours max(1, C) + Σ_σ max(1, C) + max(1, cost(ours)))``,
-a bound relative to the costs alone.
+``cost(ours) - cost(σ) <= Σ_i |r_i,ours(i)| + Σ_i max(0, -min_j r_ij) + S``
+
+with ``S`` the rectangular sign conditions' shortfall (see :mod:`~swarmshape.assignment.certify`).
+The certificate passes when that bound is at most ``rtol · Σ_i max(1, |C_i,ours(i)|)``: the
+matching's total is then within ``rtol`` of the optimum, relative to the costs (a floor of 1 m
+or m² per matched pair), never to the duals. Two consequences:
+
+* each ``r_ij`` is computed with error-free transformations (Knuth's two-sum): the exact
+  difference of the three float64 numbers given, up to one rounding of the result. No duals pass
+  by rounding, however large, and a common shift of the duals (``u + c``, ``v - c``, the same LP
+  value) only adds the rounding it really causes: by 1e13 that is ~1e-3 per pair, summed;
+* one far drone cannot widen the other pairs' tolerance beyond what its own cost adds to the
+  total: a single tolerance ``rtol · max C`` per pair allowed ``N · rtol · max C`` in all and let a
+  random permutation of the others pass; here the whole matching may be ``rtol`` of its total
+  from the optimum, not more.
 """
 
 from __future__ import annotations
@@ -23,35 +26,20 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
-__all__ = ["DUAL_ULPS", "dual_allowances", "pair_cost", "relative_slack", "worst_points_slack"]
+__all__ = ["pair_cost", "reduced_costs", "row_least_reduced"]
 
-#: Machine epsilons of a label's size allowed for its rounding (measured: the solvers' duals are within 1)
-DUAL_ULPS = 16
 _ROUNDING = 4 * np.finfo(np.float64).eps  # bound on the plain evaluation's error, per unit of |c| + |u| + |v|
 
 
-def dual_allowances(u, v):
-    """Per-drone and per-slot rounding allowances ``DUAL_ULPS · eps · |u_i|`` and ``DUAL_ULPS · eps · |v_j|``."""
-    unit = DUAL_ULPS * np.finfo(np.float64).eps
-    return unit * np.abs(np.asarray(u, float)), unit * np.abs(np.asarray(v, float))
-
-
-def relative_slack(cost, u, v, allowance=0.0, matched=False):
-    """``(C_ij - u_i - v_j + a_ij) / max(1, |C_ij|)`` elementwise, the difference computed
-    exactly (two-sum); with ``matched``, ``(|C_ij - u_i - v_j| - a_ij) / max(1, |C_ij|)``.
-    ``+inf`` (``-inf`` with ``matched``) where ``cost`` is ``+inf``.
-
-    ``cost`` : array; ``u``, ``v`` and the allowance ``a`` broadcast against it (``u[:, None]``, ``v[None, :]``).
-    """
-    cost, u, v, allowance = np.broadcast_arrays(np.asarray(cost, float), np.asarray(u, float), np.asarray(v, float),
-                                                np.asarray(allowance, float))
+def reduced_costs(cost, u, v):
+    """``C - u - v`` elementwise, the exact difference of the given float64 numbers rounded once
+    (two-sum); ``+inf`` where ``cost`` is ``+inf``. ``u`` and ``v`` broadcast against ``cost``."""
+    cost, u, v = np.broadcast_arrays(np.asarray(cost, float), np.asarray(u, float), np.asarray(v, float))
     allowed = np.isfinite(cost)
     c = np.where(allowed, cost, 0.0)
     first, first_error = _two_sum(c, -u)
     second, second_error = _two_sum(first, -v)
-    slack = second + (first_error + second_error)
-    slack = np.abs(slack) - allowance if matched else slack + allowance
-    return np.where(allowed, slack / np.maximum(1.0, np.abs(c)), -np.inf if matched else np.inf)
+    return np.where(allowed, second + (first_error + second_error), np.inf)
 
 
 def _two_sum(a, b):
@@ -73,42 +61,39 @@ def pair_cost(positions, i, slots, j, squared):
 
 
 @njit(cache=True, inline="always")
-def _slack_one(c, u, v, allowance):
+def _reduced_one(c, u, v):
     s = c - u
     b_part = s - c
     first_error = (c - (s - b_part)) + (-u - b_part)
     t = s - v
     b_part = t - s
     second_error = (s - (t - b_part)) + (-v - b_part)
-    return (t + (first_error + second_error) + allowance) / max(1.0, abs(c))
+    return t + (first_error + second_error)
 
 
 @njit(cache=True, parallel=True)
-def _worst_points_kernel(positions, slots, u, v, drone_allowance, slot_allowance, squared, longest):
+def _least_kernel(positions, slots, u, v, squared, longest):
     count = positions.shape[0]
-    worst = np.empty(count)
+    least = np.empty(count)
     for i in prange(count):
         smallest = np.inf
         for j in range(slots.shape[0]):
             c = pair_cost(positions, i, slots, j, squared)
             if c > longest:  # never for squared costs (longest is inf)
                 continue
-            allowance = drone_allowance[i] + slot_allowance[j]
-            plain = c - u[i] - v[j] + allowance  # within 4 eps (|c| + |u| + |v|) of the exact value
-            if plain - _ROUNDING * (abs(c) + abs(u[i]) + abs(v[j])) >= smallest * max(1.0, abs(c)):
+            plain = c - u[i] - v[j]  # within 4 eps (|c| + |u| + |v|) of the exact value
+            if plain - _ROUNDING * (abs(c) + abs(u[i]) + abs(v[j])) >= smallest:
                 continue  # cannot be the row's least: skip the exact evaluation
-            slack = _slack_one(c, u[i], v[j], allowance)
-            if slack < smallest:
-                smallest = slack
-        worst[i] = smallest
-    return worst
+            reduced = _reduced_one(c, u[i], v[j])
+            if reduced < smallest:
+                smallest = reduced
+        least[i] = smallest
+    return least
 
 
-def worst_points_slack(positions, slots, u, v, allowances, squared: bool, longest: float = np.inf):
-    """Each drone's smallest :func:`relative_slack` over *every* slot (``allowances`` as
-    :func:`dual_allowances` returns them), costs from the coordinates
-    (``|p_i - s_j|`` m, or its square m²): O(N·M) time in a compiled parallel loop, O(N) memory.
-    With ``longest`` (distance costs only, m) longer pairs are not allowed and skipped."""
-    return _worst_points_kernel(np.ascontiguousarray(positions, dtype=float), np.ascontiguousarray(slots, dtype=float),
-                                np.asarray(u, float), np.asarray(v, float), np.asarray(allowances[0], float),
-                                np.asarray(allowances[1], float), bool(squared), float(longest))
+def row_least_reduced(positions, slots, u, v, squared: bool, longest: float = np.inf):
+    """Each drone's least exact :func:`reduced_costs` value over *every* slot, costs from the
+    coordinates (``|p_i - s_j|`` m, or its square m²): O(N·M) time in a compiled parallel loop,
+    O(N) memory. With ``longest`` (distance costs only, m) longer pairs are not allowed."""
+    return _least_kernel(np.ascontiguousarray(positions, dtype=float), np.ascontiguousarray(slots, dtype=float),
+                         np.asarray(u, float), np.asarray(v, float), bool(squared), float(longest))

@@ -107,6 +107,9 @@ def grow_and_certify(size, pairs, state, edge_costs, violators, limit=None, seed
         stats["augmented"] += augmented
         tol = rtol * max(1.0, float(np.abs(costs).max()))
         bad_rows, bad_cols = violators(col_of_row, u, v, tol, keep, round_index)
+        if limit is not None and bad_rows.size:  # allowed as the graph allows them: the same costs, the same test
+            allowed = edge_costs(bad_rows, bad_cols) <= limit  # (the certificate's own distances can round across
+            bad_rows, bad_cols = bad_rows[allowed], bad_cols[allowed]  # the limit; then the loop never ended)
         pairs = join_pairs(pairs, bad_rows * size + bad_cols, stats)
         if pairs is None:
             return col_of_row, u, v, stats
