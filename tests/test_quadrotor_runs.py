@@ -46,7 +46,10 @@ def test_inner_step_defaults_to_at_most_4_ms_dividing_dt():
     ("dynamics.inner_step_s=0.003", "dynamics.inner_step_s: 0.003 s does not divide dt_s"),
     ("dynamics.motor_time_constant_s=0", "dynamics.motor_time_constant_s"),
     ("dynamics.inertia_kgm2=[0.1, 0.0, 0.2]", "dynamics.inertia_kgm2.1"),
-    ("dynamics.thrust_cone=false", "dynamics: thrust_cone: a quadrotor always flies within its thrust cone"),
+    ("dynamics.thrust_cone=false", "dynamics.thrust_cone: a quadrotor always flies within its thrust cone"),
+    ("dynamics.inertia_kgm2=[1e300, 1, 1]", "dynamics.inertia_kgm2: principal moments [1e+300, 1.0, 1.0] are no rigid"),
+    ("dynamics.inner_step_s=1e-300", "dynamics.inner_step_s: 1e-300 s makes more than 100,000 inner steps"),
+    ("vehicle.max_rotor_speed_radps=1e200", "vehicle.max_rotor_speed_radps: Input should be less than or equal"),
 ])
 def test_bad_quadrotor_settings_are_one_line_errors(override, field, capsys):
     with pytest.raises(ScenarioError) as error:

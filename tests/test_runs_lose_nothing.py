@@ -209,3 +209,12 @@ def test_a_ctrl_c_whose_exception_is_swallowed_still_stops_the_run(tmp_path, mon
     assert _run(out, "memory") == 130
     summary = _summary(out)
     assert summary["completed"] is False and summary["stop_reason"].startswith("interrupted at t = 2.0")
+
+
+def test_the_table_of_a_run_stopped_early_says_where_not_the_scenarios_duration(tmp_path, capsys, monkeypatch):
+    """It said 'wall time 1.94 s for 60 s simulated' of a run stopped at 47.74 s (review)."""
+    _fail_matching_at(monkeypatch, 2.0, lambda: RuntimeError("the solver gave up"))
+    assert _run(tmp_path / "run", "memory") == 1
+    table = capsys.readouterr().out
+    assert "the run stopped early of its 4 s: failed at t = 2.00 s: RuntimeError: the solver gave up" in table
+    assert "s for 4 s simulated" not in table

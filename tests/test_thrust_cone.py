@@ -75,8 +75,8 @@ def test_achieved_acceleration_leaves_drones_outside_the_cone_alone():
 @pytest.mark.parametrize("override, field", [
     ("vehicle.max_tilt_deg=90", "vehicle.max_tilt_deg"),
     ("vehicle.max_tilt_deg=0", "vehicle.max_tilt_deg"),
-    ("vehicle.max_rotor_speed_radps=100", "vehicle: max_rotor_speed_radps: the rotors give at most"),
-    ("vehicle.min_specific_thrust_mps2=12", "vehicle: min_specific_thrust_mps2: must be below g"),
+    ("vehicle.max_rotor_speed_radps=100", "vehicle.max_rotor_speed_radps: the rotors give at most"),
+    ("vehicle.min_specific_thrust_mps2=12", "vehicle.min_specific_thrust_mps2: must be below g"),
 ])
 def test_an_unflyable_vehicle_is_a_one_line_error(override, field, capsys):
     with pytest.raises(ScenarioError) as error:

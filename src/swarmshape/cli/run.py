@@ -58,7 +58,11 @@ def summary_table(summary: dict) -> str:
     else:
         rows.append(("thrust cone", f"cut {100 * actuators['cut_fraction']:.2f} % of drone-steps, by up to "
                                     f"{actuators['max_cut_mps2']:.1f} m/s² (mean {actuators['mean_cut_mps2']:.2f})"))
-    rows.append(("wall time", f"{summary['wall_time_s']:.2f} s for {summary['duration_s']:g} s simulated"))
+    if summary.get("completed", True):
+        rows.append(("wall time", f"{summary['wall_time_s']:.2f} s for {summary['duration_s']:g} s simulated"))
+    else:  # not the scenario's duration: the run stopped early, and says where
+        rows.append(("wall time", f"{summary['wall_time_s']:.2f} s; the run stopped early of its "
+                                  f"{summary['duration_s']:g} s: {summary['stop_reason']}"))
     width = max(len(k) for k, _ in rows)
     return "\n".join(f"  {k:<{width}}  {v}" for k, v in rows)
 

@@ -50,7 +50,7 @@ class VehicleConfig(_Model):
     thrust_coefficient: Positive = 2.0e-4  # N s^2: rotor thrust k_f ω^2
     drag_coefficient: Positive = 3.0e-6  # N m s^2: rotor yaw torque k_m ω^2
     arm_length_m: Positive = 0.25
-    max_rotor_speed_radps: Positive = 1500.0
+    max_rotor_speed_radps: Annotated[float, Field(gt=0, le=1e5, allow_inf_nan=False)] = 1500.0  # rad/s
     # the thrust cone (swarmshape.sim.dynamics.point_mass.ThrustCone): what a thrust-only vehicle can fly
     max_tilt_deg: Annotated[float, Field(gt=0, lt=90, allow_inf_nan=False)] = 45.0  # deg from vertical
     #: m/s²: the least thrust per unit mass along z (idling rotors); a drone sinks at most at g minus this
@@ -88,6 +88,10 @@ class DynamicsConfig(_Model):
     def _quadrotor_has_its_cone(self):
         if self.model == "quadrotor" and not self.thrust_cone:
             raise ValueError("thrust_cone: a quadrotor always flies within its thrust cone (set model = 'point_mass')")
+        moments = self.inertia_kgm2
+        if moments is not None and any(2 * m > sum(moments) * (1 + 1e-12) for m in moments):
+            raise ValueError(f"inertia_kgm2: principal moments {moments} are no rigid body's: each must be at most "
+                             "the sum of the other two")
         return self
 
 
@@ -267,6 +271,9 @@ class Scenario(_Model):
         if self.tracked_follower >= self.swarm.n_drones:
             raise ValueError(f"tracked_follower: {self.tracked_follower} is not a follower id (1..{self.swarm.n_drones - 1})")
         inner = self.dynamics.inner_step_s
+        if inner is not None and self.dt_s / inner > 1e5:
+            raise ValueError(f"dynamics.inner_step_s: {inner:g} s makes more than 100,000 inner steps per dt_s "
+                             f"({self.dt_s:g} s)")
         if inner is not None and abs(self.dt_s / inner - round(self.dt_s / inner)) > 1e-9 * self.dt_s / inner:
             raise ValueError(f"dynamics.inner_step_s: {inner:g} s does not divide dt_s ({self.dt_s:g} s)")
         ground = self.world.ground_z_m
@@ -289,6 +296,10 @@ def _problems(error: ValidationError) -> list[str]:
         message = item["msg"].removeprefix("Value error, ")
         if not field:  # cross-field checks name their field in the message
             lines.append(message)
+            continue
+        named = message.split(":", 1)[0]
+        if item["type"] == "value_error" and named.isidentifier():  # a section's check naming its own key
+            lines.append(f"{field}.{message}")
             continue
         if item["type"] == "extra_forbidden":
             message = "unknown key"
