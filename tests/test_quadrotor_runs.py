@@ -79,3 +79,13 @@ def test_safe_transitions_report_how_far_the_vehicles_were_from_the_reference(sh
     write_summary(show.summary(), tmp_path)
     main(["check", str(tmp_path)])
     assert "worst tracking error" in capsys.readouterr().out
+
+
+def test_the_plans_leader_flies_its_plans_acceleration_in_a_quadrotor_run():
+    """The leader's recorded acceleration was the rigid body's response to the plan (100.8 m/s² at
+    t = 1.05 s in Experiment 1, failing the run's acceleration check); it flies the plan exactly."""
+    scenario = resolve_scenario("exp1", QUAD + ["duration_s=1.5", "swarm.n_drones=12"])
+    result = simulate(scenario)
+    leader = np.linalg.norm(result.accel_achieved[:, 0], axis=1)
+    assert leader.max() <= scenario.leader.max_accel_mps2 * (1 + 1e-9)
+    assert result.summary()["safety"]["checks"]["acceleration"]

@@ -48,8 +48,9 @@ def summary_table(summary: dict) -> str:
     rows.append(("path length", f"total {summary['total_path_length_m']:.0f} m, max {summary['max_path_length_m']:.0f} m"))
     rows.append(("max thrust", f"{summary['max_thrust_n']:.0f} N"))
     actuators = summary["actuators"]
-    rows.append(("rotors", f"max {actuators['max_rotor_speed_radps']:.0f} rad/s, saturated "
-                           f"{100 * actuators['saturated_fraction']:.2f} % of drone-steps, "
+    rows.append(("rotors", f"max {actuators['max_rotor_speed_radps']:.0f} rad/s, at a rotor bound (thrust, "
+                           f"torque or yaw cut by the mixer) {100 * actuators['saturated_fraction']:.2f} % of "
+                           "drone-steps, "
                            f"max tilt {actuators['max_tilt_deg']:.1f} deg"))
     if actuators.get("cut_measures") == "flown":  # a rigid body: what flew also differs by drag and lag
         rows.append(("thrust cone", f"cut {100 * actuators['cut_fraction']:.2f} % of drone-steps; flown differs from "

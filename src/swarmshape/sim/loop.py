@@ -327,6 +327,9 @@ def _fly_quadrotors(setup: Setup, run: _RunState, dt: float) -> SwarmState:
         position += 0.5 * gust * dt * dt
         velocity += gust * dt
         accel = accel + gust
+    if run.fleet.leader_kinematic:  # the plan's leader flies its plan exactly: its acceleration is the plan's
+        accel = accel.copy()  # (the rigid body's response to it reached 100.8 m/s² in Experiment 1, review)
+        accel[0] = setup.plan.state(run.state.t)[2]
     lost = ~run.fleet.alive
     run.resting = None
     if lost.any():
