@@ -29,10 +29,19 @@ import numpy as np
 from numba import njit
 
 from swarmshape.assignment.dense import augment_path, reduction_step
+from swarmshape.assignment.sparse.auction import auction_start
 
 __all__ = ["sparse_solve"]
 
 ROW_REDUCTION_STEPS = 4  # JV augmenting row reduction before the shortest paths (0: off)
+#: A solve of at least this many rows with more than ``AUCTION_FREED_SHARE`` of them free (a cold
+#: solve, a coarse start's labels, a warm start the new edges broke) starts with the ε-scaling
+#: auction of :mod:`.auction`, whose matching and labels the warm path then finishes exactly.
+#: Measured (``solve_geometric``, grid to sphere and Experiment 1, both objectives): 0.6-0.8 of
+#: the time from 200 rows, 0.3-0.6 from 700, no gain at 100 and up to 2.6 times slower at 50
+AUCTION_MIN_ROWS = 200
+#: Measured on 24 solves at 16,000 rows (:mod:`.auction`): 0.5 gave 12.5 s, 0.7-0.9 13.0-14.1 s
+AUCTION_FREED_SHARE = 0.5
 
 
 @njit(cache=True, inline="always")
@@ -270,8 +279,8 @@ def sparse_solve(n, rows, cols, costs, warm=None, rtol=1e-12):
     Returns
     -------
     col_of_row : (n,) int64, v : (n,) float64, u : (n,) float64, n_augmented : int (rows that
-        were free or freed, before the row reduction and the shortest paths took them)
-        or ``None`` when the graph has no perfect matching.
+        were free or freed, before the row reduction and the shortest paths took them; after the
+        auction start, the rows it left to them) or ``None`` when the graph has no perfect matching.
     """
     indptr, indices, data = _csr(n, np.asarray(rows, np.int64), np.asarray(cols, np.int64), np.asarray(costs, float))
     row_of_col = np.full(n, -1, dtype=np.int64)
@@ -287,6 +296,12 @@ def sparse_solve(n, rows, cols, costs, warm=None, rtol=1e-12):
         matched = col_of_row >= 0
         row_of_col[col_of_row[matched]] = np.nonzero(matched)[0]
         free = _repair(indptr, indices, data, v, col_of_row, row_of_col, matched_cost, rtol)
+    if n >= AUCTION_MIN_ROWS and free.size > AUCTION_FREED_SHARE * n:
+        start = auction_start(indptr, indices, data, v, col_of_row)
+        if start is not None:  # else (no perfect matching, or past the bid cap) the shortest paths decide
+            col_of_row, v = start[0], start[1]
+            row_of_col[col_of_row] = np.arange(n)
+            free = _repair(indptr, indices, data, v, col_of_row, row_of_col, matched_cost, rtol)
     n_freed = int(free.size)
     if free.size and ROW_REDUCTION_STEPS:
         free = _augmenting_row_reduction(free, indptr, indices, data, v, col_of_row, row_of_col, matched_cost,
