@@ -36,21 +36,23 @@ def verify(cost, assignment: Assignment, *, rtol: float = 1e-9) -> bool:
 
     For ``SUM`` and ``SUM_SQUARED`` (and the paper's transform) the certificate is the duals, in
     O(N·M): each drone has at most one slot and each slot at most one drone, ``min(N, M)`` pairs
-    are matched, dual feasibility ``C_ij - u_i - v_j >= -tol_ij`` on every allowed pair,
-    ``|C_ij - u_i - v_j| <= tol_ij`` on matched pairs (complementary slackness),
-    ``tol_ij = rtol · max(1, |C_ij|)`` and the difference computed exactly, and, for rectangular problems, zero labels on the
-    unmatched side with all labels on that side <= 0. Together these prove the matching's total
-    is minimal (LP duality). The claimed ``assignment.cost`` must be the matched pairs' total.
+    are matched, none of them forbidden, and the LP bound on the optimality gap — the matched
+    pairs' ``|C_ij - u_i - v_j|``, each row's ``max(0, -min_j (C_ij - u_i - v_j))`` over every
+    allowed pair and, for rectangular problems, how far the unmatched side's labels are from 0 and
+    that side's matched labels above 0, every difference computed exactly — is at most
+    ``rtol · Σ max(1, |C_matched|)``: the matching's total is then within ``rtol`` of the minimum.
+    The claimed ``assignment.cost`` must be the matched pairs' total.
 
     For ``BOTTLENECK`` it checks, in this order, that the claimed ``assignment.cost`` is the
     matching's own longest entry ``t``; that no complete matching uses only entries below ``t``
-    (one Hopcroft–Karp maximum matching on the pairs ``C_ij < t - rtol · max(1, t)``, which proves ``t`` is
-    the least achievable longest move; for ``t = 0`` no entry qualifies); and, with the duals,
-    that the total is minimal among matchings whose entries are all ``<= t`` (the tie-break).
+    (one Hopcroft–Karp maximum matching on the pairs ``C_ij < t - rtol · max(1, t)``, which proves
+    ``t`` is the least achievable longest move; for ``t = 0`` no entry qualifies); and, with the
+    duals, that the total is minimal among matchings whose entries are all ``<= t`` (to rounding;
+    the tie-break).
 
     What can never pass (see the module): non-finite duals or claimed cost, a claimed cost that
-    is not the matching's, duals that violate a pair by more than that pair's own tolerance
-    (computed exactly, so neither large duals nor one far-away drone's large costs can widen it).
+    is not the matching's, a forbidden pair matched, duals whose violations (computed exactly, so
+    a dual shift counts for the rounding it causes) add up to more than ``rtol`` of the total.
 
     Parameters
     ----------
@@ -60,9 +62,7 @@ def verify(cost, assignment: Assignment, *, rtol: float = 1e-9) -> bool:
     assignment : Assignment
         A result of :func:`assign` made without ``slot_priority``.
     rtol : float
-        Tolerance relative to each pair's own cost: ``tol_ij = rtol · max(1, |C_ij|)`` plus the
-        duals' rounding (see the module); the sign conditions on labels allow
-        ``rtol · max(1, mean matched cost)``.
+        The optimality gap allowed, relative to the matched costs: ``rtol · Σ max(1, |C_matched|)``.
 
     Returns
     -------
@@ -195,15 +195,13 @@ def verify_points(positions, slots, assignment: Assignment, *, rtol: float = 1e-
     """:func:`verify` over *all* pairs without the N×M matrix: O(N·M) time, O(N + M) memory.
 
     For every objective (dense or sparse, square or not) it checks the same conditions as
-    :func:`verify` — a valid matching, the claimed cost, dual feasibility ``C_ij - u_i - v_j >= -tol_ij``
-    for every pair (a compiled loop over all slots per drone, computing ``C_ij`` from the
-    coordinates), equality on matched pairs and the rectangular sign conditions. For
-    ``bottleneck`` also: the claimed cost is the matching's longest move ``t``, no row-saturating
-    matching uses only pairs shorter than ``t - rtol · max(1, t)`` (Hopcroft–Karp over the implicit graph of
-    those pairs, O(N·M) time per phase, O(N + M) memory; for ``t = 0`` no pair is shorter), and the
-    duals are checked on the pairs within ``t`` only (the tie-break's allowance,
-    ``t + rtol · max(1, t)``, as its solver's). The paper's transform builds the matrix and calls
-    :func:`verify`.
+    :func:`verify` — a valid matching, the claimed cost, the gap bound with each row's least
+    reduced cost over every slot (a compiled loop over all slots per drone, computing ``C_ij`` from
+    the coordinates). For ``bottleneck`` also: the claimed cost is the matching's longest move
+    ``t``, no row-saturating matching uses only pairs shorter than ``t - rtol · max(1, t)``
+    (Hopcroft–Karp over the implicit graph of those pairs, O(N·M) time per phase, O(N + M) memory;
+    for ``t = 0`` no pair is shorter), and the duals are checked on the pairs within ``t`` (to
+    rounding) only. The paper's transform builds the matrix and calls :func:`verify`.
 
     Non-finite duals or claimed cost are a rejection (False); reduced costs are computed exactly
     (see :func:`verify`).
@@ -213,8 +211,8 @@ def verify_points(positions, slots, assignment: Assignment, *, rtol: float = 1e-
     positions : (N, 3) array_like — m;  slots : (M, 3) array_like — m
     assignment : Assignment
     rtol : float
-        Tolerance relative to each pair's own cost, ``tol_ij = rtol · max(1, C_ij)`` (m or m²),
-        never to the duals (whose common shift is free) nor to the largest cost.
+        The optimality gap allowed, ``rtol · Σ max(1, C_matched)`` (m or m²), relative to the
+        costs, never to the duals (whose common shift is free).
 
     Returns
     -------
