@@ -16,8 +16,56 @@ from numba import njit
 from swarmshape.assignment.dense.km import InfeasibleError
 from swarmshape.assignment.limits import SolverLimitError
 
-__all__ = ["bottleneck_threshold", "has_matching_below", "hopcroft_karp"]
+__all__ = ["bottleneck_threshold", "free_rows_first", "has_matching_below", "hopcroft_karp", "layer_next",
+           "layered_step"]
 
+
+
+@njit(cache=True, inline="always")
+def free_rows_first(col_of_row, layer, queue, unreached):
+    """A Hopcroft–Karp phase's start: free rows at layer 0, queued; the others unreached. Returns the queue's size."""
+    tail = 0
+    for i in range(col_of_row.size):
+        if col_of_row[i] < 0:
+            layer[i] = 0
+            queue[tail] = i
+            tail += 1
+        else:
+            layer[i] = unreached
+    return tail
+
+
+@njit(cache=True, inline="always")
+def layer_next(i, i2, layer, queue, tail, found_layer, unreached):
+    """The breadth-first layering's step from row ``i`` to the row ``i2`` holding a usable column
+    (-1: the column is free, a shortest augmenting path ends at ``i``'s layer). Returns (tail, found_layer)."""
+    if i2 < 0:
+        return tail, layer[i]
+    if layer[i2] == unreached:
+        layer[i2] = layer[i] + 1
+        queue[tail] = i2
+        tail += 1
+    return tail, found_layer
+
+
+@njit(cache=True, inline="always")
+def layered_step(j, depth, stack, via, col_of_row, row_of_col, layer, found_layer):
+    """The depth-first search's step from ``stack[depth]`` through usable column ``j``: 2 if ``j`` is
+    free (the path on the stack is augmented, in place), 1 if it leads one layer down (its row
+    pushed), 0 if it does not."""
+    i = stack[depth]
+    i2 = row_of_col[j]
+    if i2 < 0:
+        via[depth] = j
+        for k in range(depth + 1):
+            col_of_row[stack[k]] = via[k]
+            row_of_col[via[k]] = stack[k]
+        return 2
+    if layer[i2] == layer[i] + 1 and layer[i2] <= found_layer:
+        via[depth] = j
+        stack[depth + 1] = i2
+        return 1
+    return 0
 
 @njit(cache=True, inline="always")
 def _close(rows, columns, allowed, i, j, limit2, strict):
@@ -67,14 +115,7 @@ def hopcroft_karp(rows, columns, allowed, limit2, strict, col_of_row, row_of_col
         if phases > n:  # each phase augments at least once, so there are at most n
             raise SolverLimitError("Hopcroft-Karp: more phases than rows (each phase must augment)")
         head = 0
-        tail = 0
-        for i in range(n):
-            if col_of_row[i] < 0:
-                layer[i] = 0
-                queue[tail] = i
-                tail += 1
-            else:
-                layer[i] = unreached
+        tail = free_rows_first(col_of_row, layer, queue, unreached)
         for j in range(m):
             seen[j] = False
         found_layer = unreached
@@ -87,13 +128,7 @@ def hopcroft_karp(rows, columns, allowed, limit2, strict, col_of_row, row_of_col
                 if seen[j] or not _close(rows, columns, allowed, i, j, limit2, strict):
                     continue
                 seen[j] = True
-                i2 = row_of_col[j]
-                if i2 < 0:
-                    found_layer = layer[i]
-                elif layer[i2] == unreached:
-                    layer[i2] = layer[i] + 1
-                    queue[tail] = i2
-                    tail += 1
+                tail, found_layer = layer_next(i, row_of_col[j], layer, queue, tail, found_layer, unreached)
         if found_layer == unreached:
             return False
         for i in range(n):
@@ -111,22 +146,12 @@ def hopcroft_karp(rows, columns, allowed, limit2, strict, col_of_row, row_of_col
                     next_col[i] += 1
                     if not _close(rows, columns, allowed, i, j, limit2, strict):
                         continue
-                    i2 = row_of_col[j]
-                    if i2 < 0:
-                        via[depth] = j
-                        for k in range(depth + 1):
-                            col_of_row[stack[k]] = via[k]
-                            row_of_col[via[k]] = stack[k]
-                        free -= 1
-                        depth = -1
-                        advanced = True
-                        break
-                    if layer[i2] == layer[i] + 1 and layer[i2] <= found_layer:
-                        via[depth] = j
-                        depth += 1
-                        stack[depth] = i2
-                        advanced = True
-                        break
+                    taken = layered_step(j, depth, stack, via, col_of_row, row_of_col, layer, found_layer)
+                    if taken == 0:
+                        continue
+                    free, depth = (free - 1, -1) if taken == 2 else (free, depth + 1)
+                    advanced = True
+                    break
                 if not advanced:
                     layer[i] = unreached  # dead end: prune
                     depth -= 1

@@ -32,6 +32,7 @@ from numba import njit
 from scipy.spatial import cKDTree
 
 from swarmshape.assignment.costs import Objective
+from swarmshape.assignment.dense import free_rows_first, layer_next, layered_step
 from swarmshape.assignment.limits import SolverLimitError
 from swarmshape.assignment.sparse.candidates import pair_lengths
 from swarmshape.assignment.sparse.keeping import held_nearest, listed_slot, slot_lists
@@ -104,14 +105,7 @@ def _hopcroft_karp_csr(indptr, indices, lengths, limit, col_of_row, row_of_col):
         if phases > n:
             raise SolverLimitError("warm bottleneck Hopcroft-Karp: more phases than rows (each phase must augment)")
         head = 0
-        tail = 0
-        for i in range(n):
-            if col_of_row[i] < 0:
-                layer[i] = 0
-                queue[tail] = i
-                tail += 1
-            else:
-                layer[i] = unreached
+        tail = free_rows_first(col_of_row, layer, queue, unreached)
         found_layer = unreached
         while head < tail:
             i = queue[head]
@@ -121,13 +115,7 @@ def _hopcroft_karp_csr(indptr, indices, lengths, limit, col_of_row, row_of_col):
             for e in range(indptr[i], indptr[i + 1]):
                 if lengths[e] > limit:
                     continue
-                i2 = row_of_col[indices[e]]
-                if i2 < 0:
-                    found_layer = layer[i]
-                elif layer[i2] == unreached:
-                    layer[i2] = layer[i] + 1
-                    queue[tail] = i2
-                    tail += 1
+                tail, found_layer = layer_next(i, row_of_col[indices[e]], layer, queue, tail, found_layer, unreached)
         if found_layer == unreached:
             return False
         for i in range(n):
@@ -145,23 +133,12 @@ def _hopcroft_karp_csr(indptr, indices, lengths, limit, col_of_row, row_of_col):
                     next_edge[i] += 1
                     if lengths[e] > limit:
                         continue
-                    j = indices[e]
-                    i2 = row_of_col[j]
-                    if i2 < 0:
-                        via[depth] = j
-                        for k in range(depth + 1):
-                            col_of_row[stack[k]] = via[k]
-                            row_of_col[via[k]] = stack[k]
-                        free -= 1
-                        depth = -1
-                        advanced = True
-                        break
-                    if layer[i2] == layer[i] + 1 and layer[i2] <= found_layer:
-                        via[depth] = j
-                        depth += 1
-                        stack[depth] = i2
-                        advanced = True
-                        break
+                    taken = layered_step(indices[e], depth, stack, via, col_of_row, row_of_col, layer, found_layer)
+                    if taken == 0:
+                        continue
+                    free, depth = (free - 1, -1) if taken == 2 else (free, depth + 1)
+                    advanced = True
+                    break
                 if not advanced:
                     layer[i] = unreached  # dead end: prune
                     depth -= 1

@@ -23,6 +23,7 @@ import numpy as np
 from numba import njit
 from scipy.spatial import cKDTree
 
+from swarmshape.assignment.reduced import pair_cost
 from swarmshape.assignment.sparse.violations import keep_most_violated
 
 __all__ = ["SLOT_NEIGHBOURS", "NEAREST_HELD_SHARE", "LAST_NEIGHBOURS", "LastNeighbours", "held_nearest", "held_violators",
@@ -54,15 +55,13 @@ def _held_best(points, slots, held, neighbours, reach, keep):
         j = held[i]
         if j < 0:
             continue
-        px, py, pz = points[i, 0], points[i, 1], points[i, 2]
         own = 0.0
         row_values, row_slots = value[i], best[i]
         for q in range(-1, neighbours.shape[1]):
             jj = listed_slot(neighbours, j, q)
             if jj < 0:
                 continue
-            dx, dy, dz = px - slots[jj, 0], py - slots[jj, 1], pz - slots[jj, 2]
-            c = dx * dx + dy * dy + dz * dz
+            c = pair_cost(points, i, slots, jj, True)
             if q < 0:
                 own = c
             keep_most_violated(row_values, row_slots, c, jj)
@@ -87,14 +86,12 @@ def _held_check(points, slots, rows, held, neighbours, reach, u, v, v_top, squar
         j = held[i]
         if j < 0:
             continue
-        px, py, pz = points[i, 0], points[i, 1], points[i, 2]
         own = 0.0
         for q in range(-1, neighbours.shape[1]):
             jj = listed_slot(neighbours, j, q)
             if jj < 0:
                 continue
-            dx, dy, dz = px - slots[jj, 0], py - slots[jj, 1], pz - slots[jj, 2]
-            c = dx * dx + dy * dy + dz * dz
+            c = pair_cost(points, i, slots, jj, True)
             if q < 0:
                 own = np.sqrt(c)
             c = c if squared else np.sqrt(c)
