@@ -249,28 +249,23 @@ def test_a_matching_through_a_forbidden_pair_never_verifies():
 
 
 def test_a_far_pair_does_not_loosen_the_rectangular_sign_conditions():
-    """N < M: drone 0 sits on empty slot 2 but is sent 7.07 m to slot 1; N > M: the drone on a
-    slot is left spare. One 1,000 km pair made the label tolerance ±500 m² (review); the shortfall
-    now counts in the gap, which must stay within rtol of the total."""
-    far = [1.0e6, 0.0, 0.0]
-    positions = np.array([[0.0, 0.0, 0.0], far])
-    slots = np.array([[5.0, 5.0, 0.0], [0.0, 0.0, 1.0e6], [0.0, 0.0, 0.0]])
+    """Three drones each sit on a slot but are sent 20 m away (400 m² each, 1,200 m² in all), with
+    the empty slots' labels at -200 and the used ones at +200: one 1,000 km pair made each label's
+    tolerance rtol · mean matched cost = 250 m², so both certificates passed it (per label, with no
+    limit on their sum); the labels' shortfall now counts in the gap, which may be rtol of the
+    total (1e3 m²), not more (N < M)."""
+    near = np.column_stack([100.0 * np.arange(1, 4), np.zeros(3), np.zeros(3)])
+    positions = np.vstack([near, [[0.0, 0.0, 1.0e6]]])
+    slots = np.vstack([near + [20.0, 0.0, 0.0], near, [[0.0, 5.0, 0.0]]])  # A_i (20 m off), E_i (under drone i), G
     good = assign(positions, slots, objective="sum_squared")
-    assert good.slot_of[0] == 2 and all(both(positions, slots, good))
+    assert good.slot_of.tolist() == [3, 4, 5, 6] and all(both(positions, slots, good))
     cost = cost_matrix(positions, slots, "sum_squared")
-    worse = np.array([0, 1])
-    u = cost[[0, 1], worse] - 0.0
-    forged = replace(good, slot_of=worse, cost=float(cost[[0, 1], worse].sum()), drone_duals=u,
-                     slot_duals=np.array([0.0, 0.0, -50.0]))
+    worse = np.array([0, 1, 2, 6])
+    forged = replace(good, slot_of=worse, cost=float(cost[np.arange(4), worse].sum()),
+                     drone_duals=np.append(np.full(3, 200.0), cost[3, 6]),
+                     slot_duals=np.concatenate([np.full(3, 200.0), np.full(3, -200.0), [0.0]]))
+    assert forged.cost - good.cost == pytest.approx(1200.0)
     assert not any(both(positions, slots, forged))
-    spare_positions = np.array([[0.0, 0.0, 0.0], [20.0, 0.0, 0.0], far])
-    spare_slots = np.array([[0.0, 0.0, 0.0], [0.0, 0.0, 1.0e6]])
-    good = assign(spare_positions, spare_slots, objective="sum_squared")
-    assert good.slot_of[0] == 0 and all(both(spare_positions, spare_slots, good))
-    cost = cost_matrix(spare_positions, spare_slots, "sum_squared")
-    forged = replace(good, slot_of=np.array([-1, 0, 1]), cost=float(cost[1, 0] + cost[2, 1]),
-                     drone_duals=np.array([-400.0, 0.0, cost[2, 1] - cost[1, 0]]), slot_duals=np.array([cost[1, 0], cost[1, 0]]))
-    assert not any(both(spare_positions, spare_slots, forged))
 
 
 @pytest.mark.parametrize("n", [50, 999, 1000, 3000])
