@@ -222,11 +222,12 @@ def test_the_reduced_cost_is_the_exact_difference(cost, u, v):
 
 
 @settings(max_examples=15, deadline=None)
-@given(seed=seeds, squared=st.booleans(), size=st.sampled_from([1.0, 1e3, 1e6]))
-def test_the_compiled_all_pairs_least_equals_the_dense_one(seed, squared, size):
+@given(seed=seeds, squared=st.booleans(), size=st.sampled_from([1.0, 1e3, 1e6]),
+       m=st.sampled_from([1, 50, 255, 256, 257, 700]))  # the scan reads slots in blocks of 256
+def test_the_compiled_all_pairs_least_equals_the_dense_one(seed, squared, size, m):
     rng = np.random.default_rng(seed)
-    positions, slots = rng.normal(0, size, (40, 3)), rng.normal(0, size, (50, 3))
-    u, v = rng.normal(0, size**2 if squared else size, 40), rng.normal(0, size, 50)
+    positions, slots = rng.normal(0, size, (40, 3)), rng.normal(0, size, (m, 3))
+    u, v = rng.normal(0, size**2 if squared else size, 40), rng.normal(0, size, m)
     cost = cost_matrix(positions, slots, "sum_squared" if squared else "sum")
     dense = reduced_costs(cost, u[:, None], v[None, :]).min(axis=1)
     compiled = row_least_reduced(positions, slots, u, v, squared)

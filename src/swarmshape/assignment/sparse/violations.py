@@ -18,7 +18,7 @@ import numpy as np
 from numba import njit, prange
 from scipy.spatial import cKDTree
 
-from swarmshape.assignment.reduced import pair_cost
+from swarmshape.assignment.reduced import SCAN_BLOCK, block_costs, count_below, slot_columns
 
 __all__ = ["DistanceQueries", "LiftedQueries", "all_pairs_violations", "bounded_scan", "distance_violators", "keep_most_violated", "lifted_best",
            "VIOLATORS_PER_ROW"]
@@ -45,28 +45,57 @@ def keep_most_violated(best_values, best_slots, reduced, slot):
     best_slots[q] = slot
 
 
+@njit(cache=True)
+def _block_reduced(costs, width, u, v, longest, values):
+    """``values[q] = costs[q] - u - v[q]``, ``+inf`` for pairs longer than ``longest`` (not allowed)."""
+    for q in range(width):
+        c = costs[q]
+        values[q] = c - u - v[q] if c <= longest else np.inf
+
+
+@njit(cache=True)
+def _block_labelled(costs, width, u, v, longest, values, reduced):
+    """``values[q] = costs[q] - v[q]`` and ``reduced[q] = values[q] - u``; ``+inf`` for pairs longer than ``longest``."""
+    for q in range(width):
+        c = costs[q]
+        value = c - v[q] if c <= longest else np.inf
+        values[q] = value
+        reduced[q] = value - u
+
+
 @njit(cache=True, parallel=True)
-def _violations_kernel(positions, slots, u, v, squared, tol, rows, keep, longest):
+def _violations_kernel(positions, columns, u, v, squared, tol, rows, keep, longest):
     """For each row in ``rows``: its smallest reduced cost and up to ``keep`` violating slots
-    (below ``-tol``; every slot when ``tol`` is -inf), most violated first, with their values."""
+    (below ``-tol``; every slot when ``tol`` is -inf), most violated first, with their values.
+    ``columns``: the slots' (3, M) coordinates (:func:`~swarmshape.assignment.reduced.slot_columns`);
+    slots are scanned in blocks (:data:`~swarmshape.assignment.reduced.SCAN_BLOCK`)."""
     count = rows.size
+    m = columns.shape[1]
+    sx, sy, sz = columns[0], columns[1], columns[2]
     worst = np.empty(count)
     found = np.full((count, keep), -1, dtype=np.int64)
     found_values = np.full((count, keep), np.inf)
     for k in prange(count):
         i = rows[k]
+        costs = np.empty(SCAN_BLOCK)
+        values = np.empty(SCAN_BLOCK)
         best_values = np.full(keep, np.inf)
         best_slots = np.full(keep, -1, dtype=np.int64)
         smallest = np.inf
-        for j in range(slots.shape[0]):
-            c = pair_cost(positions, i, slots, j, squared)
-            if c > longest:  # never for squared costs (longest is inf)
+        for start in range(0, m, SCAN_BLOCK):
+            end = min(start + SCAN_BLOCK, m)
+            block_costs(positions[i, 0], positions[i, 1], positions[i, 2], sx[start:end], sy[start:end],
+                        sz[start:end], squared, costs)
+            _block_reduced(costs, end - start, u[i], v[start:end], longest, values)
+            # a pair matters if it lowers the row's least or joins the violators
+            if count_below(values, end - start, max(smallest, min(-tol, best_values[keep - 1]))) == 0:
                 continue
-            reduced = c - u[i] - v[j]
-            if reduced < smallest:
-                smallest = reduced
-            if reduced < -tol:
-                keep_most_violated(best_values, best_slots, reduced, j)
+            for q in range(end - start):
+                reduced = values[q]  # +inf (never below either) where not allowed
+                if reduced < smallest:
+                    smallest = reduced
+                if reduced < -tol:
+                    keep_most_violated(best_values, best_slots, reduced, start + q)
         worst[k] = smallest
         for q in range(keep):
             found[k, q] = best_slots[q]
@@ -75,7 +104,7 @@ def _violations_kernel(positions, slots, u, v, squared, tol, rows, keep, longest
 
 
 @njit(cache=True, inline="always")
-def _prefix_row(k, positions, slots_by_v, v_by_v, order, u, bound, tol, rows, squared, longest, found, floor):
+def _prefix_row(k, positions, columns_by_v, v_by_v, order, u, bound, tol, rows, squared, longest, found, floor):
     """Row ``rows[k]`` of :func:`_prefix_violations_kernel`: its violators into ``found[k]``, and
     into ``floor[k]`` a lower bound of ``C_ij - v_j`` over every allowed slot outside its candidates
     (the scanned slots' least value, and ``c(bound) - v`` of the first slot not scanned)."""
@@ -85,31 +114,43 @@ def _prefix_row(k, positions, slots_by_v, v_by_v, order, u, bound, tol, rows, sq
     best_slots = np.full(keep, -1, dtype=np.int64)
     outside = bound[k] * bound[k] if squared else bound[k]
     limit = outside - u[i] - tol
-    px, py, pz = positions[i, 0], positions[i, 1], positions[i, 2]
+    m = v_by_v.size
+    low, high = 0, m  # the slots whose label exceeds the limit: a prefix (labels fall along the order)
+    while low < high:
+        middle = (low + high) // 2
+        if v_by_v[middle] <= limit:
+            high = middle
+        else:
+            low = middle + 1
+    scanned = low
+    longest_cost = longest * longest if squared else longest
+    sx, sy, sz = columns_by_v[0], columns_by_v[1], columns_by_v[2]
+    costs = np.empty(SCAN_BLOCK)
+    values = np.empty(SCAN_BLOCK)
+    reduced = np.empty(SCAN_BLOCK)
     lowest = np.inf
-    for q in range(v_by_v.size):
-        if v_by_v[q] <= limit:
-            lowest = min(lowest, outside - v_by_v[q])
-            break
-        dx = px - slots_by_v[q, 0]
-        dy = py - slots_by_v[q, 1]
-        dz = pz - slots_by_v[q, 2]
-        squared_distance = dx * dx + dy * dy + dz * dz
-        distance = np.sqrt(squared_distance)
-        if distance > longest:
+    for start in range(0, scanned, SCAN_BLOCK):
+        end = min(start + SCAN_BLOCK, scanned)
+        width = end - start
+        block_costs(positions[i, 0], positions[i, 1], positions[i, 2], sx[start:end], sy[start:end], sz[start:end],
+                    squared, costs)
+        _block_labelled(costs, width, u[i], v_by_v[start:end], longest_cost, values, reduced)
+        if (count_below(values, width, lowest) == 0
+                and count_below(reduced, width, min(-tol, best_values[keep - 1])) == 0):
             continue
-        value = (squared_distance if squared else distance) - v_by_v[q]
-        lowest = min(lowest, value)
-        reduced = value - u[i]
-        if reduced < -tol:
-            keep_most_violated(best_values, best_slots, reduced, order[q])
+        for q in range(width):
+            lowest = min(lowest, values[q])
+            if reduced[q] < -tol:
+                keep_most_violated(best_values, best_slots, reduced[q], order[start + q])
+    if scanned < m:
+        lowest = min(lowest, outside - v_by_v[scanned])
     for r in range(keep):
         found[k, r] = best_slots[r]
     floor[k] = lowest
 
 
 @njit(cache=True, parallel=True)
-def _prefix_violations_kernel(positions, slots_by_v, v_by_v, order, u, bound, tol, rows, keep, squared, longest):
+def _prefix_violations_kernel(positions, columns_by_v, v_by_v, order, u, bound, tol, rows, keep, squared, longest):
     """Like ``_violations_kernel``, but a row only scans the slots whose label exceeds
     ``c(bound_i) - u_i - tol``: slots are sorted by label, largest first, and a slot outside the
     row's candidates (all at distance >= ``bound_i``, so of cost >= ``c(bound_i)``, ``c`` the
@@ -117,17 +158,17 @@ def _prefix_violations_kernel(positions, slots_by_v, v_by_v, order, u, bound, to
     found = np.full((rows.size, keep), -1, dtype=np.int64)
     floor = np.empty(rows.size)
     for k in prange(rows.size):
-        _prefix_row(k, positions, slots_by_v, v_by_v, order, u, bound, tol, rows, squared, longest, found, floor)
+        _prefix_row(k, positions, columns_by_v, v_by_v, order, u, bound, tol, rows, squared, longest, found, floor)
     return found, floor
 
 
 @njit(cache=True)
-def _prefix_violations_serial(positions, slots_by_v, v_by_v, order, u, bound, tol, rows, keep, squared, longest):
+def _prefix_violations_serial(positions, columns_by_v, v_by_v, order, u, bound, tol, rows, keep, squared, longest):
     """:func:`_prefix_violations_kernel` on one thread: for a few rows, where waking threads costs more."""
     found = np.full((rows.size, keep), -1, dtype=np.int64)
     floor = np.empty(rows.size)
     for k in range(rows.size):
-        _prefix_row(k, positions, slots_by_v, v_by_v, order, u, bound, tol, rows, squared, longest, found, floor)
+        _prefix_row(k, positions, columns_by_v, v_by_v, order, u, bound, tol, rows, squared, longest, found, floor)
     return found, floor
 
 
@@ -150,7 +191,7 @@ def bounded_scan(local_p, local_s, u, v, rows, bound, tol, keep, limit=np.inf, s
         return (rows, rows, np.zeros(0)) if floors else (rows, rows)
     order = np.argsort(-v, kind="stable")
     kernel = _prefix_violations_kernel if rows.size > SERIAL_SCAN_ROWS else _prefix_violations_serial
-    found, floor = kernel(np.ascontiguousarray(local_p), np.ascontiguousarray(local_s[order]),
+    found, floor = kernel(np.ascontiguousarray(local_p), slot_columns(local_s[order]),
                           np.ascontiguousarray(v[order]), order, u, np.ascontiguousarray(bound, float), tol,
                           np.asarray(rows, np.int64), keep, bool(squared), float(limit))
     has = found >= 0
@@ -198,7 +239,7 @@ def all_pairs_violations(positions, slots, u, v, squared: bool, tol: float, rows
     Pass coordinates translated by a common vector (costs do not change) to keep them small.
     """
     rows = np.arange(positions.shape[0]) if rows is None else np.asarray(rows, dtype=np.int64)
-    return _violations_kernel(np.ascontiguousarray(positions, dtype=float), np.ascontiguousarray(slots, dtype=float),
+    return _violations_kernel(np.ascontiguousarray(positions, dtype=float), slot_columns(slots),
                               np.asarray(u, float), np.asarray(v, float), bool(squared), float(tol), rows, keep,
                               float(longest))[:2]
 
@@ -251,7 +292,7 @@ def lifted_best(p_c, s_c, v, keep, rows=None, scan=False):
     count = p_c.shape[0] if rows is None else rows.size
     if scan and count * s_c.shape[0] <= BRUTE_FORCE_PAIRS:  # a compiled scan of all pairs beats the 4-D tree here
         index = np.arange(p_c.shape[0]) if rows is None else np.asarray(rows, dtype=np.int64)
-        _, best, values = _violations_kernel(np.ascontiguousarray(p_c), np.ascontiguousarray(s_c),
+        _, best, values = _violations_kernel(np.ascontiguousarray(p_c), slot_columns(s_c),
                                              np.einsum("ij,ij->i", p_c, p_c), v + np.einsum("ij,ij->i", s_c, s_c),
                                              True, -np.inf, index, keep, np.inf)
         return best, values
