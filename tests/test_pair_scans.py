@@ -7,9 +7,11 @@ block.
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from swarmshape.assignment.reduced import SCAN_BLOCK
-from swarmshape.assignment.sparse.violations import all_pairs_violations, bounded_scan, lifted_best
+from swarmshape.assignment.sparse.violations import LiftedQueries, all_pairs_violations, bounded_scan, lifted_best
 
 SLOT_COUNTS = [1, 7, SCAN_BLOCK - 1, SCAN_BLOCK, SCAN_BLOCK + 1, 3 * SCAN_BLOCK + 5]
 
@@ -71,3 +73,32 @@ def test_the_lifted_scan_finds_each_drones_best_slots(m):
     np.testing.assert_allclose(values, expected, rtol=1e-12, atol=1e-9 * np.abs(kernel).max())
     np.testing.assert_allclose(np.take_along_axis(kernel, index, axis=1), expected, rtol=1e-12,
                                atol=1e-9 * np.abs(kernel).max())
+
+
+@settings(max_examples=25, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), rise=st.sampled_from([0.0, 1.0, 400.0]), m=st.sampled_from([5, 40, 300]))
+def test_lifted_queries_across_rounds_miss_no_violated_pair(seed, rise, m):
+    """The remembered slots and floors of :class:`LiftedQueries` across rounds: labels fall by
+    about the same, a few by much less (their pairs fall behind the drones' labels, which follow
+    the rest) and a few rise by ``rise``;
+    each drone's label lets about two of its slots violate. Every row with a violated pair is
+    reported, only violated pairs are, and a row with at most ``keep`` of them has all reported."""
+    rng = np.random.default_rng(seed)
+    n, keep, tol = 25, 4, 1e-9
+    p_c, s_c = rng.normal(0, 30, (n, 3)), rng.normal(0, 30, (m, 3))
+    kernel = -2.0 * p_c @ s_c.T
+    queries = LiftedQueries(p_c, s_c, scan=True)
+    v = rng.normal(0, 100, m)
+    for _ in range(5):
+        u = np.sort(kernel - v[None, :], axis=1)[:, min(1, m - 1)] + 1e-6
+        bad_rows, bad_cols = queries.violators(u, v, tol, keep)
+        reduced = kernel - v[None, :] - u[:, None]
+        truth = reduced < -tol
+        reported = {(int(i), int(j)) for i, j in zip(bad_rows, bad_cols)}
+        assert all(reduced[i, j] < -tol + 1e-9 for i, j in reported)
+        for i in range(n):
+            mine = {j for r, j in reported if r == i}
+            assert bool(mine) == bool(truth[i].any())
+            if truth[i].sum() <= keep:
+                assert mine == set(np.nonzero(truth[i])[0].tolist())
+        v = v - 300.0 - rng.uniform(0, 1, m) + 290.0 * (rng.random(m) < 0.05) + rise * (rng.random(m) < 0.1)

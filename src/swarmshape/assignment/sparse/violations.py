@@ -19,6 +19,7 @@ from numba import njit, prange
 from scipy.spatial import cKDTree
 
 from swarmshape.assignment.reduced import SCAN_BLOCK, block_costs, count_below, slot_columns
+from swarmshape.assignment.sparse.candidates import pair_kernel
 
 __all__ = ["DistanceQueries", "LiftedQueries", "all_pairs_violations", "bounded_scan", "distance_violators", "keep_most_violated", "lifted_best",
            "VIOLATORS_PER_ROW"]
@@ -220,7 +221,7 @@ class DistanceQueries:
         longer than ``limit`` (m) not allowed."""
         floor = self.kth - v.max()  # below every pair outside the candidates
         if self.last is not None:  # labels only fall, up to rounding (~1e-11): allowed for, exactly
-            floor = np.maximum(floor, self.last[1] - max(0.0, float((v - self.last[0]).max())))
+            floor = np.maximum(floor, self.last[1] - float((v - self.last[0]).max()))  # + the least fall
         rows = np.nonzero(floor - u < -tol)[0]
         bad_rows, bad_cols, scanned = bounded_scan(self.local_p, self.local_s, u, v, rows, self.kth[rows], tol, keep,
                                                    limit, floors=True)
@@ -245,35 +246,79 @@ def all_pairs_violations(positions, slots, u, v, squared: bool, tol: float, rows
 
 
 class LiftedQueries:
-    """The 4-D queries of one problem, remembering the last: solves after a warm start only ever
-    lower slot labels, and lowering ``v`` can only raise ``K_ij - v_j``, so the last query's
-    per-row minimum stays a lower bound. A row whose bound already clears its label needs no new
-    query; only the others are queried again (exactly, at the new labels)."""
+    """The 4-D queries of one problem over its rounds, remembering for each drone the slots its
+    last query found best and a *floor*: below ``K_ij - v_j`` for every other slot.
+
+    Between two certificates the solves move the labels; ``K_ij - v_j`` then moves by
+    ``v_old_j - v_new_j``, at least the labels' least fall (negative if some label rose), so the
+    floor is carried over by adding it. A drone whose floor clears its label needs no new query:
+    only its remembered slots are checked, exactly, at the new labels. The others are queried
+    again (exactly, at the new labels), which renews their slots and floor.
+    """
 
     def __init__(self, p_c, s_c, scan=False):
-        self.p_c, self.s_c, self.last, self.scan = p_c, s_c, None, scan
+        self.p_c, self.s_c, self.scan = p_c, s_c, scan
+        self.last = None  # (v, best slots (N, W) with -1 for none, floor (N,)) at labels v
 
     def remember(self, v, row_minimum):
-        """Record an exact per-row minimum of ``K_ij - v_j`` found elsewhere (see :mod:`.keeping`)."""
-        self.last = (v.copy(), np.asarray(row_minimum, float).copy())
+        """Record an exact per-row minimum of ``K_ij - v_j`` found elsewhere (see :mod:`.keeping`):
+        a floor below every slot, none remembered."""
+        row_minimum = np.asarray(row_minimum, float)
+        self.last = (v.copy(), np.full((row_minimum.size, 0), -1, dtype=np.int64), row_minimum.copy())
 
     def best(self, v, keep, rows=None):
+        """Each drone's (of ``rows``, default all) ``keep`` slots of smallest ``K_ij - v_j`` and
+        those values (:func:`lifted_best`); a query of all drones is remembered."""
         index, reduced = lifted_best(self.p_c, self.s_c, v, keep, rows, self.scan)
         if rows is None:
-            self.last = (v.copy(), reduced[:, 0].copy())
+            self.last = (v.copy(), index.copy(), reduced[:, -1].copy())
         return index, reduced
 
     def violators(self, u, v, tol, keep):
-        """(rows, cols) of pairs with ``K_ij - u_i - v_j < -tol`` among each drone's ``keep`` most violated."""
-        rows = None
-        if self.last is not None and bool(np.all(v <= self.last[0])):
-            rows = np.nonzero(self.last[1] - u < -tol)[0]  # the bound does not clear these
-            if rows.size == 0:
-                return rows, rows
-        index, reduced = self.best(v, keep, rows)
-        bad = reduced - (u if rows is None else u[rows])[:, None] < -tol
-        hit = np.nonzero(bad)[0]
-        return (hit if rows is None else rows[hit]), index[bad]
+        """(rows, cols) of pairs with ``K_ij - u_i - v_j < -tol`` (up to ``keep`` per row, most violated first)."""
+        if self.last is None:
+            index, reduced = self.best(v, keep)
+            bad = reduced - u[:, None] < -tol
+            return np.nonzero(bad)[0], index[bad]
+        old_v, held, floor = self.last
+        floor = floor - float((v - old_v).max())  # + the least fall of any label
+        unsure = floor - u < -tol  # the floor does not clear these: query them again
+        rows = np.nonzero(unsure)[0]
+        sure = np.nonzero(~unsure)[0]
+        # the remembered slots of the others, checked exactly at the new labels
+        held_rows = np.repeat(sure, held.shape[1])
+        held_cols = held[sure].reshape(-1)
+        known = held_cols >= 0
+        held_rows, held_cols = held_rows[known], held_cols[known]
+        held_reduced = pair_kernel(held_rows, held_cols, self.p_c, self.s_c) - v[held_cols] - u[held_rows]
+        violated = held_reduced < -tol
+        bad_rows, bad_cols = [held_rows[violated]], [held_cols[violated]]
+        if rows.size:
+            index, reduced = lifted_best(self.p_c, self.s_c, v, keep, rows, self.scan)
+            bad = reduced - u[rows][:, None] < -tol
+            hit = np.nonzero(bad)[0]
+            bad_rows.append(rows[hit])
+            bad_cols.append(index[bad])
+            held, floor = _renew(held, floor, rows, index, reduced)
+        self.last = (v.copy(), held, floor)
+        return np.concatenate(bad_rows), np.concatenate(bad_cols)
+
+
+#: Most slots :class:`LiftedQueries` remembers per drone
+REMEMBERED_SLOTS = 32
+
+
+def _renew(held, floor, rows, index, reduced):
+    """``held``, ``floor`` with ``rows`` replaced by a fresh query's slots ``index`` (R, K) and
+    values: up to ``REMEMBERED_SLOTS`` slots kept, the floor the value of the last one kept."""
+    width = max(held.shape[1], min(index.shape[1], REMEMBERED_SLOTS))
+    if width > held.shape[1]:
+        held = np.concatenate([held, np.full((held.shape[0], width - held.shape[1]), -1, dtype=np.int64)], axis=1)
+    kept = min(index.shape[1], width)
+    held[rows] = -1
+    held[rows, :kept] = index[:, :kept]
+    floor[rows] = reduced[:, kept - 1]
+    return held, floor
 
 
 def lifted_best(p_c, s_c, v, keep, rows=None, scan=False):
