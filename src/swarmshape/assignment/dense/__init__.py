@@ -24,13 +24,10 @@ solve_oriented, linear_sum_assignment, as_cost_matrix
     Matrices of either orientation; the scipy-compatible entry and its input validation.
 bottleneck_threshold, has_matching_below, hopcroft_karp
     The bottleneck search, its certificate, and the matching kernel both use.
-free_rows_first, layer_next, layered_step
-    Hopcroft–Karp's layering and search steps, shared with the sparse warm bottleneck.
 """
 
 from swarmshape.assignment.dense.augment import augment_path, reduction_step
-from swarmshape.assignment.dense.bottleneck import (bottleneck_threshold, free_rows_first, has_matching_below,
-                                                   hopcroft_karp, layer_next, layered_step)
+from swarmshape.assignment.dense.bottleneck import bottleneck_threshold, has_matching_below, hopcroft_karp
 from swarmshape.assignment.dense.km import InfeasibleError, solve_cold, solve_warm
 from swarmshape.assignment.dense.lsa import as_cost_matrix, linear_sum_assignment, solve_oriented
 
@@ -39,11 +36,8 @@ __all__ = [
     "as_cost_matrix",
     "augment_path",
     "bottleneck_threshold",
-    "free_rows_first",
     "has_matching_below",
     "hopcroft_karp",
-    "layer_next",
-    "layered_step",
     "linear_sum_assignment",
     "reduction_step",
     "solve_cold",

@@ -16,56 +16,8 @@ from numba import njit
 from swarmshape.assignment.dense.km import InfeasibleError
 from swarmshape.assignment.limits import SolverLimitError
 
-__all__ = ["bottleneck_threshold", "free_rows_first", "has_matching_below", "hopcroft_karp", "layer_next",
-           "layered_step"]
+__all__ = ["bottleneck_threshold", "has_matching_below", "hopcroft_karp"]
 
-
-
-@njit(cache=True, inline="always")
-def free_rows_first(col_of_row, layer, queue, unreached):
-    """A Hopcroft–Karp phase's start: free rows at layer 0, queued; the others unreached. Returns the queue's size."""
-    tail = 0
-    for i in range(col_of_row.size):
-        if col_of_row[i] < 0:
-            layer[i] = 0
-            queue[tail] = i
-            tail += 1
-        else:
-            layer[i] = unreached
-    return tail
-
-
-@njit(cache=True, inline="always")
-def layer_next(i, i2, layer, queue, tail, found_layer, unreached):
-    """The breadth-first layering's step from row ``i`` to the row ``i2`` holding a usable column
-    (-1: the column is free, a shortest augmenting path ends at ``i``'s layer). Returns (tail, found_layer)."""
-    if i2 < 0:
-        return tail, layer[i]
-    if layer[i2] == unreached:
-        layer[i2] = layer[i] + 1
-        queue[tail] = i2
-        tail += 1
-    return tail, found_layer
-
-
-@njit(cache=True, inline="always")
-def layered_step(j, depth, stack, via, col_of_row, row_of_col, layer, found_layer):
-    """The depth-first search's step from ``stack[depth]`` through usable column ``j``: 2 if ``j`` is
-    free (the path on the stack is augmented, in place), 1 if it leads one layer down (its row
-    pushed), 0 if it does not."""
-    i = stack[depth]
-    i2 = row_of_col[j]
-    if i2 < 0:
-        via[depth] = j
-        for k in range(depth + 1):
-            col_of_row[stack[k]] = via[k]
-            row_of_col[via[k]] = stack[k]
-        return 2
-    if layer[i2] == layer[i] + 1 and layer[i2] <= found_layer:
-        via[depth] = j
-        stack[depth + 1] = i2
-        return 1
-    return 0
 
 @njit(cache=True, inline="always")
 def _close(rows, columns, allowed, i, j, limit2, strict):
@@ -88,6 +40,10 @@ def hopcroft_karp(rows, columns, allowed, limit2, strict, col_of_row, row_of_col
     ``strict``), never stored — each visited row scans the columns (O(N·M) per phase, O(N + M)
     memory). Free rows first take a free column greedily, then Hopcroft–Karp phases run: at most
     ``n`` (each augments at least once), past which it raises ``SolverLimitError``.
+
+    Its steps are written out here and in ``sparse/bottleneck_warm.py`` on purpose: as shared inline
+    helpers the kernels ran 4-5x slower (8,000 points: 2.3 s against 0.42 s; the cold bottleneck
+    at 16,000 drones ~150 s against ~30 s).
     """
     n = allowed.shape[0] if allowed.shape[0] > 0 else rows.shape[0]
     m = allowed.shape[1] if allowed.shape[0] > 0 else columns.shape[0]
@@ -115,7 +71,14 @@ def hopcroft_karp(rows, columns, allowed, limit2, strict, col_of_row, row_of_col
         if phases > n:  # each phase augments at least once, so there are at most n
             raise SolverLimitError("Hopcroft-Karp: more phases than rows (each phase must augment)")
         head = 0
-        tail = free_rows_first(col_of_row, layer, queue, unreached)
+        tail = 0
+        for i in range(n):
+            if col_of_row[i] < 0:
+                layer[i] = 0
+                queue[tail] = i
+                tail += 1
+            else:
+                layer[i] = unreached
         for j in range(m):
             seen[j] = False
         found_layer = unreached
@@ -128,7 +91,13 @@ def hopcroft_karp(rows, columns, allowed, limit2, strict, col_of_row, row_of_col
                 if seen[j] or not _close(rows, columns, allowed, i, j, limit2, strict):
                     continue
                 seen[j] = True
-                tail, found_layer = layer_next(i, row_of_col[j], layer, queue, tail, found_layer, unreached)
+                i2 = row_of_col[j]
+                if i2 < 0:
+                    found_layer = layer[i]
+                elif layer[i2] == unreached:
+                    layer[i2] = layer[i] + 1
+                    queue[tail] = i2
+                    tail += 1
         if found_layer == unreached:
             return False
         for i in range(n):
@@ -146,12 +115,22 @@ def hopcroft_karp(rows, columns, allowed, limit2, strict, col_of_row, row_of_col
                     next_col[i] += 1
                     if not _close(rows, columns, allowed, i, j, limit2, strict):
                         continue
-                    taken = layered_step(j, depth, stack, via, col_of_row, row_of_col, layer, found_layer)
-                    if taken == 0:
-                        continue
-                    free, depth = (free - 1, -1) if taken == 2 else (free, depth + 1)
-                    advanced = True
-                    break
+                    i2 = row_of_col[j]
+                    if i2 < 0:
+                        via[depth] = j
+                        for k in range(depth + 1):
+                            col_of_row[stack[k]] = via[k]
+                            row_of_col[via[k]] = stack[k]
+                        free -= 1
+                        depth = -1
+                        advanced = True
+                        break
+                    if layer[i2] == layer[i] + 1 and layer[i2] <= found_layer:
+                        via[depth] = j
+                        depth += 1
+                        stack[depth] = i2
+                        advanced = True
+                        break
                 if not advanced:
                     layer[i] = unreached  # dead end: prune
                     depth -= 1

@@ -32,7 +32,6 @@ from numba import njit
 from scipy.spatial import cKDTree
 
 from swarmshape.assignment.costs import Objective
-from swarmshape.assignment.dense import free_rows_first, layer_next, layered_step
 from swarmshape.assignment.limits import SolverLimitError
 from swarmshape.assignment.sparse.candidates import pair_lengths
 from swarmshape.assignment.sparse.keeping import held_nearest, listed_slot, slot_lists
@@ -87,7 +86,12 @@ def _hopcroft_karp_csr(indptr, indices, lengths, limit, col_of_row, row_of_col):
     layout on purpose (as the two Kuhn–Munkres are, see :mod:`.km`): that one tests every column
     of a visited row (an N×M matrix or all point pairs, O(M) per row), this one walks the row's
     CSR slice of an explicit graph (O(degree)); an index array in the dense one's hottest loop,
-    or an O(M) scan here, would cost either what its layout saves."""
+    or an O(M) scan here, would cost either what its layout saves.
+
+    Its steps are written out here and in ``dense/bottleneck.py`` on purpose: as shared inline
+    helpers the kernels ran 4-5x slower (8,000 points: 2.3 s against 0.42 s; the cold bottleneck
+    at 16,000 drones ~150 s against ~30 s).
+    """
     n = indptr.size - 1
     unreached = n + 1
     layer = np.empty(n, dtype=np.int64)
@@ -105,7 +109,14 @@ def _hopcroft_karp_csr(indptr, indices, lengths, limit, col_of_row, row_of_col):
         if phases > n:
             raise SolverLimitError("warm bottleneck Hopcroft-Karp: more phases than rows (each phase must augment)")
         head = 0
-        tail = free_rows_first(col_of_row, layer, queue, unreached)
+        tail = 0
+        for i in range(n):
+            if col_of_row[i] < 0:
+                layer[i] = 0
+                queue[tail] = i
+                tail += 1
+            else:
+                layer[i] = unreached
         found_layer = unreached
         while head < tail:
             i = queue[head]
@@ -115,7 +126,13 @@ def _hopcroft_karp_csr(indptr, indices, lengths, limit, col_of_row, row_of_col):
             for e in range(indptr[i], indptr[i + 1]):
                 if lengths[e] > limit:
                     continue
-                tail, found_layer = layer_next(i, row_of_col[indices[e]], layer, queue, tail, found_layer, unreached)
+                i2 = row_of_col[indices[e]]
+                if i2 < 0:
+                    found_layer = layer[i]
+                elif layer[i2] == unreached:
+                    layer[i2] = layer[i] + 1
+                    queue[tail] = i2
+                    tail += 1
         if found_layer == unreached:
             return False
         for i in range(n):
@@ -133,12 +150,23 @@ def _hopcroft_karp_csr(indptr, indices, lengths, limit, col_of_row, row_of_col):
                     next_edge[i] += 1
                     if lengths[e] > limit:
                         continue
-                    taken = layered_step(indices[e], depth, stack, via, col_of_row, row_of_col, layer, found_layer)
-                    if taken == 0:
-                        continue
-                    free, depth = (free - 1, -1) if taken == 2 else (free, depth + 1)
-                    advanced = True
-                    break
+                    j = indices[e]
+                    i2 = row_of_col[j]
+                    if i2 < 0:
+                        via[depth] = j
+                        for k in range(depth + 1):
+                            col_of_row[stack[k]] = via[k]
+                            row_of_col[via[k]] = stack[k]
+                        free -= 1
+                        depth = -1
+                        advanced = True
+                        break
+                    if layer[i2] == layer[i] + 1 and layer[i2] <= found_layer:
+                        via[depth] = j
+                        depth += 1
+                        stack[depth] = i2
+                        advanced = True
+                        break
                 if not advanced:
                     layer[i] = unreached  # dead end: prune
                     depth -= 1

@@ -28,8 +28,9 @@ VIOLATORS_PER_ROW = 8
 BRUTE_FORCE_ROWS = 64
 #: Up to this many rows a bounded scan runs on one thread (waking the pool costs more on a busy machine)
 SERIAL_SCAN_ROWS = 64
-#: Up to this many pairs a cold solve's 4-D query is a compiled scan of all of them (2x faster at 16,000², measured)
-BRUTE_FORCE_PAIRS = 400_000_000
+#: Up to this many pairs a cold solve's 4-D query is a compiled scan of all of them (measured, blocked scan:
+#: cold sum_squared grid -> sphere at 25,000 took 6.97 s with it, 10.46 s with the tree)
+BRUTE_FORCE_PAIRS = 1_000_000_000
 
 
 @njit(cache=True, inline="always")
@@ -326,7 +327,7 @@ def lifted_best(p_c, s_c, v, keep, rows=None, scan=False):
     (centred squared kernel), by one 4-D nearest-neighbour query; returns (indices (R, keep),
     those values ``K_ij - v_j``). With ``scan``, up to ``BRUTE_FORCE_PAIRS`` pairs, by a compiled
     scan of all pairs instead: faster for cold solves, where drones are far from their best slots
-    and the tree's queries are slow (0.27 s vs 0.54 s at 16,000²); a warm start near its slots
+    and the tree's queries are slow; a warm start near its slots
     keeps the tree, which is then fast."""
     keep = min(keep, s_c.shape[0])
     if rows is not None and rows.size <= BRUTE_FORCE_ROWS:  # a tree costs more than a scan here
