@@ -1,7 +1,7 @@
 """Every objective at record scale: cold transitions, warm formation keeping, Experiment 1 assembly.
 
 Run:  python benchmarks/bench_keeping.py [--sizes 1000 16000 25000] [--objectives sum sum_squared bottleneck]
-      [--cases transition keeping assembly] [--timeout 900] [--markdown]
+      [--cases transition keeping assembly] [--timeout 900]  (prints a Markdown table)
       (pip install -e '.[bench]' for the OR-tools peer)
 
 One table, per objective × size × case, in one run. Each cell runs in a fresh process (after a

@@ -4,6 +4,7 @@ Run:  python benchmarks/bench_serve.py [--sizes 100 1000 16000 25000] [--repeats
                                        [--clients 4] [--requests 40]
       python benchmarks/bench_serve.py --load [--load-clients 8] [--load-requests 25]
                                        [--load-sizes 1000 2000 3000 5000] [--load-workers 1 2]
+                                       [--load-threads T]
 
 Starts ``swarmshape serve`` as its own process on a free loopback port and calls it as Skybrush
 Studio for Blender does (gzip-compressed JSON POSTs with urllib). Point sets are show-like: a
@@ -26,7 +27,10 @@ and sends ``--load-clients`` concurrent clients × ``--load-requests`` requests 
 ``queries/version``; it reports the small requests' p50/p95 latency while the plans run, the
 throughput (requests/s) and its ratio to the first worker count, the peak resident memory of the
 server and its workers together (the sum of each process's VmHWM), and whether every plan answer
-equals the library's sequential answer. The issue asks for 1,000–20,000-point plans; on a loaded
+equals the library's sequential answer. ``--load-threads T`` starts each server with
+``--threads-per-worker T`` (default: the server's, the cores shared out among the workers, so one
+worker alone already runs its kernels on every core; with ``T = 1`` the workers are compared at
+equal threads). The issue asks for 1,000–20,000-point plans; on a loaded
 2-core machine a 20,000-point plan takes ~10 s of CPU, so the default sizes stop at 5,000 (pass
 ``--load-sizes 1000 5000 20000`` for the full range).
 """
@@ -178,7 +182,8 @@ def load_run(args):
           f"{'plan p50 s':>10} {'peak MB (all)':>13}  answers equal")
     base = None
     for workers in args.load_workers:
-        server, root = start_server(["--workers", str(workers), "--queue", str(4 * args.load_clients)])
+        threads = [] if args.load_threads is None else ["--threads-per-worker", str(args.load_threads)]
+        server, root = start_server(["--workers", str(workers), "--queue", str(4 * args.load_clients)] + threads)
         try:
             plans_running = [0]
 
@@ -230,6 +235,7 @@ def main(argv=None):
     parser.add_argument("--load-requests", type=int, default=25)
     parser.add_argument("--load-sizes", type=int, nargs="+", default=[1000, 2000, 3000, 5000])
     parser.add_argument("--load-workers", type=int, nargs="+", default=[1, 2])
+    parser.add_argument("--load-threads", type=int, default=None, help="--threads-per-worker of each server")
     args = parser.parse_args(argv)
     if args.load:
         return load_run(args)

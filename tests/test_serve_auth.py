@@ -171,3 +171,29 @@ def test_a_full_queue_answers_busy_at_once(pooled):
     slow.join(60)
     waiting.join(60)
     assert answers["slow"][0] == 500 and answers["waiting"][0] == 200 and answers["waiting"][2]["mapping"] == [0, 1]
+
+
+@pytest.mark.parametrize("threads, workers, expected", [(3, 1, "3"), (None, 2, None)])
+def test_each_worker_runs_its_kernels_on_the_threads_asked_for(threads, workers, expected):
+    import os
+
+    pool = WorkerPool(workers, 0, max_seconds=30.0, threads=threads).start()
+    try:
+        expected = expected or str(max(1, (os.cpu_count() or 1) // workers))
+        assert pool.threads == int(expected)
+        for pid in pool.worker_pids():
+            environ = dict(item.split("=", 1) for item in
+                           open(f"/proc/{pid}/environ", "rb").read().decode().split("\0") if "=" in item)
+            assert environ["NUMBA_NUM_THREADS"] == expected
+    finally:
+        pool.close()
+
+
+@pytest.mark.parametrize("value", ["0", "-2", "5000"])
+def test_a_bad_thread_count_is_one_line_and_exit_2(capsys, monkeypatch, value):
+    import swarmshape.serve as serve
+
+    monkeypatch.setattr(serve, "run_server", lambda *a, **k: pytest.fail("nothing may be served"))
+    assert main(["serve", "--threads-per-worker", value]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "--threads-per-worker" in err and len(err.splitlines()) == 1

@@ -19,6 +19,8 @@ def add_parsers(sub) -> None:
                        help="accepted X-Skybrush-API-Key values, one per line (# comments); re-read on SIGHUP")
     serve.add_argument("--no-auth", action="store_true", help="serve beyond loopback without keys (a warning)")
     serve.add_argument("--workers", type=int, default=None, help="worker processes (default: the cores)")
+    serve.add_argument("--threads-per-worker", type=int, default=None,
+                       help="threads of each worker's compiled kernels (default: the cores // workers, at least 1)")
     serve.add_argument("--queue", type=int, default=None,
                        help="requests that may wait for a worker (default: twice the workers); beyond: busy")
     serve.add_argument("--max-seconds", type=float, default=600.0,
@@ -55,6 +57,8 @@ def serve_problem(args) -> str | None:
         return f"--port: must be 1-65535, got {args.port}"
     if args.workers is not None and args.workers < 1:
         return f"--workers: must be 1 or more, got {args.workers}"
+    if args.threads_per_worker is not None and not 1 <= args.threads_per_worker <= 1024:
+        return f"--threads-per-worker: must be 1-1024, got {args.threads_per_worker}"
     if args.queue is not None and args.queue < 0:
         return f"--queue: must be 0 or more, got {args.queue}"
     if not args.max_seconds > 0:
@@ -88,14 +92,15 @@ def run_serve(args) -> int:
 
     def ready(pool):
         print(f"swarmshape serve: http://{args.host}:{args.port}/api/v1 (Skybrush Studio: set the server URL to "
-              f"this); {pool.workers} workers, queue {pool.queue_size}, {pool.max_seconds:g} s per request, "
+              f"this); {pool.workers} workers × {pool.threads} threads, queue {pool.queue_size}, "
+              f"{pool.max_seconds:g} s per request, "
               f"{args.max_memory_mb or 'unbounded'} MB per worker"
               + (f", {len(keys.keys)} API keys" if keys is not None else ", no API key"), flush=True)
 
     try:
         run_server(args.host, args.port, keys=keys, workers=args.workers, queue=args.queue,
                    max_seconds=args.max_seconds, memory_mb=args.max_memory_mb or None, log_json=args.log_json,
-                   on_ready=ready)
+                   on_ready=ready, threads_per_worker=args.threads_per_worker)
     except KeyboardInterrupt:
         return 130
     except OSError as error:

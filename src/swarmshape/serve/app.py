@@ -218,10 +218,12 @@ def create_app(*, keys=None, pool=None, log=None, log_json: bool = False):
 
 def run_server(host: str = "127.0.0.1", port: int = 8000, log_level: str = "warning", *, keys=None,
                workers: int | None = None, queue: int | None = None, max_seconds: float = 600.0,
-               memory_mb: int | None = None, log_json: bool = False, on_ready=None) -> None:
+               memory_mb: int | None = None, log_json: bool = False, on_ready=None,
+               threads_per_worker: int | None = None) -> None:
     """Serve until interrupted (loopback by default): ``workers`` processes (default: the cores),
     ``queue`` waiting requests (default: twice the workers), ``max_seconds`` per request,
-    ``memory_mb`` per worker; the operations log on stderr. SIGHUP re-reads the key file."""
+    ``memory_mb`` per worker, ``threads_per_worker`` compiled-kernel threads in each (default:
+    the cores shared out, at least 1); the operations log on stderr. SIGHUP re-reads the key file."""
     import os
     import signal
 
@@ -230,7 +232,8 @@ def run_server(host: str = "127.0.0.1", port: int = 8000, log_level: str = "warn
     from swarmshape.serve.pool import WorkerPool
 
     workers = workers or os.cpu_count() or 1
-    pool = WorkerPool(workers, 2 * workers if queue is None else queue, max_seconds, memory_mb).start()
+    pool = WorkerPool(workers, 2 * workers if queue is None else queue, max_seconds, memory_mb,
+                      threads_per_worker).start()
     if keys is not None and hasattr(signal, "SIGHUP"):
         signal.signal(signal.SIGHUP, lambda *_: print(keys.reload(), file=sys.stderr, flush=True))
     if on_ready is not None:

@@ -14,8 +14,10 @@ before it takes work, and one thread per process in the server that feeds it job
 * **Memory.** Each worker's address space is limited to ``memory_mb`` (``RLIMIT_AS``; a request
   that needs more fails in that worker with a 500, the server and other workers unaffected). The
   server process holds at most ``workers + queue`` request bodies, each within its body limit.
-* **Threads.** Each worker's compiled kernels use ``cores // workers`` threads (at least 1), so the
-  workers together use the cores without oversubscribing them.
+* **Threads.** Each worker's compiled kernels use ``threads`` threads (default ``cores // workers``,
+  at least 1), so by default the workers together use the cores without oversubscribing them: one
+  worker alone then runs a large plan on every core, and a second worker adds throughput only where
+  the kernels did not already use them.
 """
 
 from __future__ import annotations
@@ -39,10 +41,12 @@ class Busy(Exception):
 class WorkerPool:
     """``workers`` processes fed from a queue of at most ``queue`` jobs (module docstring)."""
 
-    def __init__(self, workers: int, queue_size: int, max_seconds: float, memory_mb: int | None = None):
-        if workers < 1 or queue_size < 0 or not max_seconds > 0:
-            raise ValueError("workers >= 1, queue >= 0 and max_seconds > 0 are needed")
+    def __init__(self, workers: int, queue_size: int, max_seconds: float, memory_mb: int | None = None,
+                 threads: int | None = None):
+        if workers < 1 or queue_size < 0 or not max_seconds > 0 or (threads is not None and threads < 1):
+            raise ValueError("workers >= 1, queue >= 0, max_seconds > 0 and threads >= 1 are needed")
         self.workers, self.queue_size, self.max_seconds, self.memory_mb = workers, queue_size, max_seconds, memory_mb
+        self.threads = threads or max(1, (os.cpu_count() or 1) // workers)
         self._jobs: queue.Queue = queue.Queue(maxsize=queue_size + workers)  # a ceiling; submit() keeps the bound
         self._open = queue_size
         self._context = multiprocessing.get_context("spawn")
@@ -55,7 +59,7 @@ class WorkerPool:
     def _spawn(self):
         parent, child = self._context.Pipe()
         env = os.environ
-        threads = str(max(1, (os.cpu_count() or 1) // self.workers))
+        threads = str(self.threads)
         saved = {k: env.get(k) for k in ("NUMBA_NUM_THREADS", "OMP_NUM_THREADS", "SWARMSHAPE_WORKER_MEMORY_MB")}
         env["NUMBA_NUM_THREADS"] = env["OMP_NUM_THREADS"] = threads
         env["SWARMSHAPE_WORKER_MEMORY_MB"] = str(self.memory_mb or "unbounded")
@@ -84,6 +88,10 @@ class WorkerPool:
             thread.start()
             self._threads.append(thread)
         return self
+
+    def worker_pids(self) -> list[int]:
+        """The process ids of the workers now running (a replaced worker's successor included)."""
+        return [slot[0].pid for slot in self._slots if slot is not None]
 
     def _replace(self, k: int) -> None:
         process, connection = self._slots[k]
