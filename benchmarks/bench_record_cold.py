@@ -85,7 +85,7 @@ def run_cell(objective, shape, n):
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--drones", type=int, default=25000)
-    parser.add_argument("--objectives", nargs="+", default=["sum", "sum_squared"])
+    parser.add_argument("--objectives", nargs="*", default=["sum", "sum_squared"], help="none: the bottleneck cell only")
     parser.add_argument("--shapes", nargs="+", default=["shell", "torus", "logo"])
     parser.add_argument("--bottleneck-drones", type=int, default=16000, help="0: no bottleneck cell")
     parser.add_argument("--cell", nargs=3, metavar=("OBJECTIVE", "SHAPE", "N"), help=argparse.SUPPRESS)

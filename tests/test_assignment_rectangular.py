@@ -210,3 +210,18 @@ def test_priorities_at_scale_fill_the_important_slots_at_least_cost(objective, l
     monkeypatch.setattr(api, "SPARSE_MIN_DRONES", 10**9)
     dense = assign(moved, slots, objective=objective, slot_priority=priority)
     assert dense.method == "dense" and warm.cost == pytest.approx(dense.cost, rel=1e-12)
+
+
+def test_a_bottleneck_at_its_lower_bound_takes_one_test_and_one_proof():
+    """A take-off grid to a sphere shell: the drone whose nearest slot is farthest sets the
+    bottleneck, so the test at the lower bound succeeds and only the strict test (the proof)
+    follows (before it, the bisection converged on it from above in ~15 full tests)."""
+    from swarmshape.assignment.dense import bottleneck_threshold
+
+    n = 900
+    rows = grid_formation(n, columns=30, spacing_m=2.5).offsets
+    columns = sphere_formation(n, radius_m=36.0).offsets + [0.0, 0.0, 200.0]
+    col_of_row, _, _, longest, stats = solve_bottleneck_points(rows, columns)
+    distance = cost_matrix(rows, columns, "sum")
+    assert stats["tests"] == 2
+    assert longest == bottleneck_threshold(distance) == distance[np.arange(n), col_of_row].max()

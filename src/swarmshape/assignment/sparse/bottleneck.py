@@ -5,7 +5,8 @@
 1. **Start** from the sparse ``sum_squared`` optimum (certified, O(N log N) memory): its longest
    move is an upper bound ``hi``; every row's distance to its nearest column (and, for square
    problems, every column's to its nearest row) is a lower bound ``lo``.
-2. **Bisect** ``t`` in ``(lo, hi)``: drop the pairs of the best matching longer than ``t`` and
+2. **Test the lower bound** ``lo`` first (:func:`_floor_test`: where the bottleneck often is), then
+   **bisect** ``t`` in ``(lo, hi)``: drop the pairs of the best matching longer than ``t`` and
    re-augment those rows by Hopcroft–Karp over the *implicit* graph of pairs within ``t``
    (a compiled scan of the columns per visited row: O(N·M) time per phase, O(N + M) memory).
    Success lowers ``hi`` to the new matching's longest move; failure raises ``lo``.
@@ -102,10 +103,11 @@ def solve_bottleneck_points(rows, columns, rtol=1e-9):
     if n == m:
         lo = max(lo, float(cKDTree(local_r).query(local_c, workers=-1)[0].max()))
     tol = rtol * max(1.0, hi)
+    best, hi, floor_tests = _floor_test(local_r, local_c, best, hi, lo)
     best, hi, lo, bisection_tests = _bisect(local_r, local_c, best, hi, lo)
     best, hi, strict_tests = _strict_tests(local_r, local_c, best, hi, lo, tol)
     col_of_row, u, v, _, tie_stats = solve(local_r, local_c, Objective.SUM, limit=hi + tol, seed=best)
-    return col_of_row, u, v, hi, {"tests": bisection_tests + strict_tests, "tie_break": tie_stats}
+    return col_of_row, u, v, hi, {"tests": floor_tests + bisection_tests + strict_tests, "tie_break": tie_stats}
 
 
 def bisection_bound(lo, hi):
@@ -121,6 +123,20 @@ def strict_bound(lo, hi, tol, n_pairs):
     ``lo`` (a lower bound of the bottleneck), nor takes more values than there are pairs."""
     steps = (hi - lo) / tol if tol > 0.0 else math.inf
     return int(min(steps, n_pairs)) + 2
+
+
+def _floor_test(rows, columns, best, hi, lo):
+    """One test at the lower bound ``lo`` (widened by a few ulps, so that the pair that defines it is
+    admitted whatever the rounding of its distance): geometric problems often have their bottleneck
+    there (the drone whose nearest slot is farthest; a show grid to a sphere shell at 16,000: every
+    one of the 15 bisection tests succeeded, converging on ``lo`` from above). A success lowers
+    ``hi`` to the matching's longest move at once, and the strict tests prove it. Returns (best, hi, tests)."""
+    if not lo < hi:
+        return best, hi, 0
+    ok, match = saturates_within(rows, columns, lo * (1.0 + 1e-12) + 1e-300, best)
+    if ok:
+        return match, min(hi, float(_lengths(rows, columns, match).max())), 1
+    return best, hi, 1
 
 
 def _bisect(rows, columns, best, hi, lo):
