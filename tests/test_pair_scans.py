@@ -102,3 +102,20 @@ def test_lifted_queries_across_rounds_miss_no_violated_pair(seed, rise, m):
             if truth[i].sum() <= keep:
                 assert mine == set(np.nonzero(truth[i])[0].tolist())
         v = v - 300.0 - rng.uniform(0, 1, m) + 290.0 * (rng.random(m) < 0.05) + rise * (rng.random(m) < 0.1)
+
+
+def test_a_length_limit_on_squared_costs_compares_the_distance():
+    """A slot exactly at the limit whose squared distance exceeds the limit squared (rounding):
+    the pair is allowed, as ``sqrt(d²) <= limit`` says (the first blocked scan compared d² with
+    limit², dropped it and returned an infinite floor; found by review)."""
+    rng = np.random.default_rng(0)
+    while True:
+        slot = rng.normal(0, 10, (1, 3))
+        squared_distance = float((slot**2).sum())
+        limit = float(np.sqrt(squared_distance))
+        if limit * limit < squared_distance:
+            break
+    rows, cols, floor = bounded_scan(np.zeros((1, 3)), slot, np.array([squared_distance + 5.0]), np.zeros(1),
+                                     np.array([0]), np.zeros(1), 1e-9, 4, limit, squared=True, floors=True)
+    assert rows.tolist() == [0] and cols.tolist() == [0]
+    assert floor[0] == squared_distance

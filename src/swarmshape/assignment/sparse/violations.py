@@ -56,11 +56,13 @@ def _block_reduced(costs, width, u, v, longest, values):
 
 
 @njit(cache=True)
-def _block_labelled(costs, width, u, v, longest, values, reduced):
-    """``values[q] = costs[q] - v[q]`` and ``reduced[q] = values[q] - u``; ``+inf`` for pairs longer than ``longest``."""
+def _block_labelled(costs, width, u, v, longest, root, values, reduced):
+    """``values[q] = costs[q] - v[q]`` and ``reduced[q] = values[q] - u``; ``+inf`` for pairs longer
+    than ``longest`` (m: the cost itself, or with ``root`` its square root, compared)."""
     for q in range(width):
         c = costs[q]
-        value = c - v[q] if c <= longest else np.inf
+        length = np.sqrt(c) if root else c
+        value = c - v[q] if length <= longest else np.inf
         values[q] = value
         reduced[q] = value - u
 
@@ -125,7 +127,7 @@ def _prefix_row(k, positions, columns_by_v, v_by_v, order, u, bound, tol, rows, 
         else:
             low = middle + 1
     scanned = low
-    longest_cost = longest * longest if squared else longest
+    root = squared and longest < np.inf  # squared costs, a length limit: compare the distance, as pair_cost's root
     sx, sy, sz = columns_by_v[0], columns_by_v[1], columns_by_v[2]
     costs = np.empty(SCAN_BLOCK)
     values = np.empty(SCAN_BLOCK)
@@ -136,7 +138,7 @@ def _prefix_row(k, positions, columns_by_v, v_by_v, order, u, bound, tol, rows, 
         width = end - start
         block_costs(positions[i, 0], positions[i, 1], positions[i, 2], sx[start:end], sy[start:end], sz[start:end],
                     squared, costs)
-        _block_labelled(costs, width, u[i], v_by_v[start:end], longest_cost, values, reduced)
+        _block_labelled(costs, width, u[i], v_by_v[start:end], longest, root, values, reduced)
         if (count_below(values, width, lowest) == 0
                 and count_below(reduced, width, min(-tol, best_values[keep - 1])) == 0):
             continue
