@@ -124,6 +124,8 @@ BAD = [
     (["--set", "control.law='pid'"], "control.law"),
     (["--set", "control_period_s=0.001"], "control_period_s"),
     (["--set", "tracked_follower=500"], "tracked_follower"),
+    (["--set", "vehicle.max_tilt_deg=true"], "vehicle.max_tilt_deg: expected a number, got true"),  # not 1 deg
+    (["--set", "formations.v.spacing_m=false"], "formations.v.spacing_m: expected a number, got false"),
 ]
 
 

@@ -135,9 +135,15 @@ def pooled():
 
 
 def heavy():
+    """A request far over the 2 s budget on any machine: the paper's Experiment 1 geometry at
+    25,000 drones (a cold match of ~25 s on two threads; a random 16,000-point one had become
+    ~2 s, too close to the budget)."""
+    from swarmshape.model.formations import v_formation
+
     rng = np.random.default_rng(0)
-    return {"version": 1, "source": rng.uniform(0, 300, (16000, 3)).tolist(),
-            "target": rng.uniform(0, 300, (16000, 3)).tolist()}
+    n = 25000
+    return {"version": 1, "source": rng.normal(0.0, 200.0 * np.sqrt(n / 120), (n, 3)).tolist(),
+            "target": v_formation(n).offsets.tolist()}
 
 
 def test_over_budget_is_ended_and_the_next_request_is_served(pooled):

@@ -7,6 +7,8 @@ steps, and too few drones are reported as one line per problem, naming the field
 
 from __future__ import annotations
 
+import types
+import typing
 from typing import Annotated, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
@@ -31,8 +33,31 @@ class ScenarioError(ValueError):
         super().__init__(f"{source}: " + "; ".join(problems))
 
 
+def _admits_bool(annotation) -> bool:
+    """Whether a field annotated ``annotation`` takes ``true`` / ``false`` (bool, or a union holding it)."""
+    if annotation is bool:
+        return True
+    return any(_admits_bool(member) for member in typing.get_args(annotation) if member is not type(None)) \
+        if typing.get_origin(annotation) in (typing.Union, types.UnionType) else False
+
+
 class _Model(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True, strict=False)
+
+    @field_validator("*", mode="before")
+    @classmethod
+    def _no_boolean_for_a_number(cls, value, info):
+        """``true`` / ``false`` only where a field is a boolean: the lax mode would read ``--set
+        vehicle.max_tilt_deg=true`` as 1 deg (pydantic turns a bool into 1.0 or 0.0)."""
+        if isinstance(value, bool) and not _admits_bool(cls.model_fields[info.field_name].annotation):
+            raise ValueError(f"expected {_kind(cls.model_fields[info.field_name].annotation)}, got {str(value).lower()}")
+        return value
+
+
+def _kind(annotation) -> str:
+    """A short name of what a field takes, for an error line."""
+    text = str(getattr(annotation, "__name__", annotation))
+    return "a number" if text in ("float", "int") else f"a value of type {text}"
 
 
 class SwarmConfig(_Model):
