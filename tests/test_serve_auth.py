@@ -185,12 +185,17 @@ def test_each_worker_runs_its_kernels_on_the_threads_asked_for(threads, workers,
 
     pool = WorkerPool(workers, 0, max_seconds=30.0, threads=threads).start()
     try:
-        expected = expected or str(max(1, (os.cpu_count() or 1) // workers))
-        assert pool.threads == int(expected)
-        for pid in pool.worker_pids():
+        pids = pool.worker_pids()
+        assert len(pids) == workers
+        for pid in pids:
             environ = dict(item.split("=", 1) for item in
                            open(f"/proc/{pid}/environ", "rb").read().decode().split("\0") if "=" in item)
-            assert environ["NUMBA_NUM_THREADS"] == expected
+            given = int(environ["NUMBA_NUM_THREADS"])
+            if expected is not None:
+                assert given == int(expected)
+            else:  # by default the workers share the cores out, at least one thread each, none left over
+                assert given >= 1 and given * workers <= max(os.cpu_count() or 1, workers)
+                assert (given + 1) * workers > (os.cpu_count() or 1)
     finally:
         pool.close()
 

@@ -35,10 +35,9 @@ class ScenarioError(ValueError):
 
 def _admits_bool(annotation) -> bool:
     """Whether a field annotated ``annotation`` takes ``true`` / ``false`` (bool, or a union holding it)."""
-    if annotation is bool:
-        return True
-    return any(_admits_bool(member) for member in typing.get_args(annotation) if member is not type(None)) \
-        if typing.get_origin(annotation) in (typing.Union, types.UnionType) else False
+    if typing.get_origin(annotation) in (typing.Union, types.UnionType):
+        return any(_admits_bool(member) for member in typing.get_args(annotation))
+    return annotation is bool
 
 
 class _Model(BaseModel):
@@ -49,8 +48,9 @@ class _Model(BaseModel):
     def _no_boolean_for_a_number(cls, value, info):
         """``true`` / ``false`` only where a field is a boolean: the lax mode would read ``--set
         vehicle.max_tilt_deg=true`` as 1 deg (pydantic turns a bool into 1.0 or 0.0)."""
-        if isinstance(value, bool) and not _admits_bool(cls.model_fields[info.field_name].annotation):
-            raise ValueError(f"expected {_kind(cls.model_fields[info.field_name].annotation)}, got {str(value).lower()}")
+        annotation = cls.model_fields[info.field_name].annotation
+        if isinstance(value, bool) and not _admits_bool(annotation):
+            raise ValueError(f"expected {_kind(annotation)}, got {str(value).lower()}")
         return value
 
 
