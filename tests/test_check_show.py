@@ -170,6 +170,37 @@ def test_the_grid_finds_every_pair_a_brute_force_finds():
     np.testing.assert_allclose([found[k] for k in expected], list(expected.values()), atol=1e-9)
 
 
+@pytest.mark.parametrize("threads", [1, 2])
+def test_the_curve_pass_in_blocks_of_windows_is_one_pass(threads):
+    """The pair pass over Bézier curves runs in blocks of windows on threads, each with its own record:
+    merged, the pairs, their smallest distances and times, their bounds, the order they were found and
+    the closest approach are bit for bit those of one pass over every window."""
+    import numba
+
+    from swarmshape.shows.pair_check import _general, _new_store
+    from swarmshape.shows.show_check import check_windows
+    from swarmshape.shows.skyc import fit_samples
+
+    rng = np.random.default_rng(11)
+    times = np.arange(41) * 0.25
+    frames = np.cumsum(rng.normal(0, 0.5, (41, 120, 3)), axis=0) + rng.uniform(0, 25, (1, 120, 3)) + [0, 0, 10]
+    show, _ = fit_samples([f"d{i}" for i in range(120)], [times] * 120, list(frames.transpose(1, 0, 2)))
+    assert show.curved
+    windows = check_windows(show)
+    index, rows, count = _new_store()
+    closest = np.array([np.inf, -1.0, -1.0, 0.0])
+    rows, count = _general(*show.arrays(), windows, 3.0, -np.inf, 1e-3, index, rows, count, closest)
+    previous = numba.get_num_threads()
+    numba.set_num_threads(threads)
+    try:
+        blocked, blocked_closest = pair_pass(*show.arrays(), windows, 3.0, -np.inf, 1e-3)
+    finally:
+        numba.set_num_threads(previous)
+    assert windows.size > 16 and count > 30  # pairs found in several blocks
+    np.testing.assert_array_equal(blocked, rows[:count])
+    np.testing.assert_array_equal(blocked_closest, closest)
+
+
 @pytest.mark.parametrize("case", ["unknown file", "no drones", "unequal lengths", "NaN", "inf", "time going back",
                                   "row not numbers"])
 def test_bad_input_is_one_line_exit_2_and_no_report_written(tmp_path, capsys, case):

@@ -22,6 +22,10 @@ Time is cut into windows (:func:`pair_pass`'s ``windows``; see
    has been found yet or the lower bound is more than ``tol`` below the best found, to 2⁻⁴⁰ of the
    piece. So no approach under ``d`` is missed, and each reported one is within ``tol`` of the truth.
 
+The windows are checked in blocks on ``numba.get_num_threads()`` threads
+(:func:`~swarmshape.shows.blocks.in_blocks`), each block with its own record, merged as one pass
+over all the windows would have kept them (:func:`_merged`).
+
 Shows whose drones all have their (straight) keyframes at the windows — a zipped CSV at a fixed
 rate, a run — take a faster path with the same result: frames read time-major in blocks, candidates
 from boxes over four windows at a time, each window's pairs re-tested on that window's boxes.
@@ -40,6 +44,7 @@ from numba import types as nbtypes
 from numba.typed import Dict
 
 from swarmshape.shows.bezier import chord_closest, copy_ctrl, cubic_point, deviation_bound, piece, split_half
+from swarmshape.shows.blocks import in_blocks
 
 __all__ = ["pair_pass", "MAX_DEPTH", "ALLOWANCE_M"]
 
@@ -317,7 +322,7 @@ def _keep(i, j, best, best_t, low, d, n, closest, index, rows, count):
     return rows, count
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _general(offsets, time, pos, control_of, controls, windows, d, floor, tol, index, rows, count, closest):
     n = offsets.size - 1
     ptr = offsets[:-1].copy()
@@ -388,6 +393,27 @@ def _frames(times, frames, d, floor, group, index, rows, count, closest):
     return rows, count
 
 
+def _merged(parts, n: int):
+    """The rows and closest approach of consecutive blocks of windows, as one pass over them all
+    gives them: a pair's smallest distance (the earliest on a tie) and lowest bound, pairs in the
+    order they were first found, the earliest of equal closest approaches."""
+    closest = parts[0][1]
+    for _, other in parts[1:]:
+        if other[0] < closest[0]:
+            closest = other
+    rows = np.concatenate([part for part, _ in parts])
+    if len(parts) == 1 or rows.shape[0] == 0:
+        return rows, closest
+    keys = rows[:, 0].astype(np.int64) * n + rows[:, 1].astype(np.int64)
+    order = np.lexsort((np.arange(keys.size), rows[:, 2], keys))  # by pair, then distance, then when found
+    keys_sorted = keys[order]
+    starts = np.flatnonzero(np.r_[True, keys_sorted[1:] != keys_sorted[:-1]])
+    merged = rows[order[starts]].copy()  # each pair's smallest distance and its time
+    merged[:, 4] = np.minimum.reduceat(rows[order, 4], starts)
+    first_found = np.minimum.reduceat(order, starts)
+    return merged[np.argsort(first_found, kind="stable")], closest
+
+
 def pair_pass(offsets, time, pos, control_of, controls, windows, d, floor, tol, frames_per_block: int = 64,
               group: int = 4):
     """Every pair of drones closer than ``d`` at some moment of the show (module docstring).
@@ -423,9 +449,13 @@ def pair_pass(offsets, time, pos, control_of, controls, windows, d, floor, tol, 
     shared = (not (control_of.size and (control_of >= 0).any()) and time.size == n * frames
               and (np.diff(offsets) == frames).all() and (time.reshape(n, frames) == windows).all())
     if not shared:
-        rows, count = _general(offsets, time, pos, control_of, controls, windows, float(d), float(floor), float(tol),
-                               index, rows, count, closest)
-        return rows[:count], closest
+        def run(lo, hi):  # windows lo..hi, with their own store
+            index, rows, count = _new_store()
+            closest = np.array([np.inf, -1.0, -1.0, 0.0])
+            rows, count = _general(offsets, time, pos, control_of, controls, windows[lo:hi + 1], float(d), float(floor),
+                                   float(tol), index, rows, count, closest)
+            return rows[:count], closest
+        return _merged(in_blocks(run, windows.size - 1), n)
     by_drone = pos.reshape(n, frames, 3)
     for start in range(0, frames - 1, frames_per_block):
         stop = min(start + frames_per_block, frames - 1)

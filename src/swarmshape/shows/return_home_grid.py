@@ -18,7 +18,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from swarmshape.shows.return_home_blocks import in_blocks
+from swarmshape.shows.blocks import in_blocks
 from swarmshape.shows.return_home_geometry import MOST_SEGMENTS, SEGMENT_PAIRS, segment_closest
 
 __all__ = ["close_drone_pairs", "CELL_FACTOR"]

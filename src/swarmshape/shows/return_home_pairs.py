@@ -11,7 +11,7 @@ distance can bring their drones that close. ``ρ`` below is the distance plus a 
 (:mod:`~swarmshape.shows.return_home_grid`), their close pieces and hover points
 (:mod:`~swarmshape.shows.return_home_pieces`). The rules and the exact continuous check of the
 pairs are in :mod:`~swarmshape.shows.return_home_check`, the threaded blocks the kernels run in
-in :mod:`~swarmshape.shows.return_home_blocks`; this module names them all again, as before.
+in :mod:`~swarmshape.shows.blocks`; this module names them all again, as before.
 """
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from swarmshape.shows.return_home_blocks import in_blocks
+from swarmshape.shows.blocks import in_blocks
 from swarmshape.shows.return_home_check import knot_of, pair_rules, piece_clearances, timeline_clearance
 from swarmshape.shows.return_home_geometry import MOST_SEGMENTS, SEGMENT_PAIRS, path_segments, within
 from swarmshape.shows.return_home_grid import CELL_FACTOR, close_drone_pairs

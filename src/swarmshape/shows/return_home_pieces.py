@@ -15,7 +15,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from swarmshape.shows.return_home_blocks import in_blocks
+from swarmshape.shows.blocks import in_blocks
 from swarmshape.shows.return_home_geometry import (MOST_SEGMENTS, segment_closest, near_lines, near_range,
                                                    point_segment, segment_frames)
 

@@ -1,4 +1,5 @@
-"""Blocks of work on threads, for the kernels of the smart-return-to-home pair search and check.
+"""Blocks of work on threads: the kernels of the smart-return-to-home pair search and check, and the
+continuous show check's pair pass over curves.
 
 Kernels release the GIL and run in blocks on ``numba.get_num_threads()`` threads (one in a serve
 worker); the results do not depend on the number.
