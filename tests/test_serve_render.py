@@ -106,6 +106,67 @@ def test_render_skyc_round_trips_within_the_deviation(server, tmp_path, version,
     assert program[:5] == bytes([0x04, 255, 0, 0, 0]) and program[5:9] == bytes([0x08, 0, 0, 255])
 
 
+@pytest.mark.parametrize("version", [2, 0, 1])
+def test_a_streamed_render_is_the_render_of_the_whole_document(version):
+    """The server reads a render body as a stream, each drone as it arrives: the answer is the
+    one the whole document gives (every drone kept, in order, with its lights)."""
+    from swarmshape.serve.work import handle, render
+
+    t, positions = samples(n_drones=5)
+    request = export_request(t, positions, version=version, outputs=[{"format": "skyc"}, {"format": "csv"}])
+    request["input"]["data"]["swarm"]["drones"][3]["settings"]["lights"]["data"][1][1] = [1, 2, 3]
+    streamed = handle("multi-render", gzip.compress(json.dumps(request, indent=1).encode()), "gzip")
+    whole = render(json.loads(json.dumps(request)), multi=True)
+    assert streamed.status == 200 and streamed.body == whole.body and streamed.headers == whole.headers
+
+
+def test_a_production_fit_in_blocks_joins_every_drone_within_the_deviation(monkeypatch, tmp_path):
+    """Production renders fit a block of drones at a time; joined, every drone keeps its name, its
+    curves (control points of its own segments) and its lights, within 5 cm of its samples."""
+    import swarmshape.shows.render_input as render_input
+    from swarmshape.shows import parse_render_show
+
+    t, positions = samples(n_drones=7)
+    data = export_request(t, positions)["input"]["data"]
+    whole = parse_render_show(data)
+    monkeypatch.setattr(render_input, "FIT_BLOCK", 3)
+    blocked = parse_render_show(data)
+    assert blocked.show.names == whole.show.names and blocked.show.curved
+    assert blocked.show.lights == whole.show.lights and blocked.show.validation == VALIDATION
+    assert np.abs(blocked.show.positions_at(t) - positions).max() <= 0.05 + 1e-6
+    for drone in (0, 3, 6):  # the first of each block
+        np.testing.assert_array_equal(blocked.show.keypoints(drone)[2], whole.show.keypoints(drone)[2])
+
+
+def test_a_render_body_is_spooled_and_removed_once_answered(server, tmp_path):  # noqa: F811
+    import tempfile
+    from pathlib import Path
+
+    def spooled():
+        return sorted(Path(tempfile.gettempdir()).glob("swarmshape-render-*"))
+
+    before = spooled()
+    t, positions = samples(n_drones=2)
+    assert post_bytes(server, "operations/render", export_request(t, positions))[0] == 200
+    status, _, answer = call(server, "operations/render", bad_show(_time_back))
+    assert status == 400 and "time goes back" in answer["detail"]
+    assert spooled() == before
+
+
+def test_a_render_body_past_its_decompressed_limit_is_refused():
+    from swarmshape.serve.work import BadRequest, render_data
+
+    t, positions = samples(n_drones=2)
+    body = gzip.compress(json.dumps(export_request(t, positions)).encode())
+    assert render_data(body, "gzip", limit=10**6)["input"]["data"]["swarm"]["drones"][1].name == "Drone 2"
+    with pytest.raises(BadRequest, match="request body: more than 2000 bytes once decompressed"):
+        render_data(body, "gzip", limit=2000)
+    with pytest.raises(BadRequest, match="request body: not valid gzip"):
+        render_data(body[:-30], "gzip")
+    with pytest.raises(BadRequest, match=r"request body: not valid JSON \(expecting"):
+        render_data(gzip.compress(b'{"input": {"data" {'), "gzip")
+
+
 def test_light_bytecode_fades_into_a_point_marked_fade():
     from swarmshape.shows import encode_lights, lights_at
 

@@ -227,3 +227,19 @@ def test_check_show_reads_a_run_folder_and_its_skyc_alike(run_dir, exported, cap
     from_skyc = capsys.readouterr().out
     for text in (from_run, from_skyc):
         assert "altitude: 20 drones at or above 150 m: drone_" in text and "FAIL" in text
+
+
+def test_sample_tangents_are_numpys_gradient_per_drone():
+    from swarmshape.shows.keyframes import sample_tangents
+
+    rng = np.random.default_rng(3)
+    counts = rng.integers(1, 9, 200)
+    offsets = np.concatenate([[0], np.cumsum(counts)])
+    times = np.concatenate([np.cumsum(rng.uniform(0.05, 1.0, c)) for c in counts])
+    positions = rng.normal(0, 20, (offsets[-1], 3))
+    expected = np.concatenate([np.gradient(positions[a:b], times[a:b], axis=0) if b - a > 1 else np.zeros((1, 3))
+                               for a, b in zip(offsets[:-1], offsets[1:])])
+    np.testing.assert_array_equal(sample_tangents(offsets, times, positions), expected)
+    tangents32 = sample_tangents(offsets, times, positions.astype(np.float32))
+    assert tangents32.dtype == np.float32
+    np.testing.assert_allclose(tangents32, expected, rtol=1e-5, atol=1e-4)

@@ -35,8 +35,9 @@ speaks that subset (the wire format is the plugin's public client, ``sbstudio/ap
 
 Routes answer both at the root and under ``/api/v1/`` (the public server's prefix). Every
 malformed request gets status 400 and a one-line ``detail``: bodies are limited to
-``MAX_BODY_BYTES`` (compressed and decompressed), point sets to ``MAX_POINTS`` (counted before
-anything is validated), coordinates to ``COORDINATE_BOUND_M``; numbers must be JSON numbers and
+``MAX_BODY_BYTES`` (compressed and decompressed; a render's to ``MAX_RENDER_BYTES``, spooled to a
+temporary file as it arrives and read by the worker as a stream, deleted once answered), point
+sets to ``MAX_POINTS`` (counted before anything is validated), coordinates to ``COORDINATE_BOUND_M``; numbers must be JSON numbers and
 a point given twice in one set is refused with both indices. Starlette is the framework (the
 ASGI core FastAPI is built on, kept by Encode; routing and error handling without FastAPI's own 422
 error format, which the plugin would not show) and uvicorn the server. The event loop only reads
@@ -63,14 +64,16 @@ formations are served too, and ``queries/limits`` lists exactly the features and
 from __future__ import annotations
 
 import json
+import os
 import sys
+import tempfile
 import time
 
 from swarmshape.serve.auth import KEY_HEADER
 from swarmshape.serve.pool import Busy
 from swarmshape.serve.requests import COORDINATE_BOUND_M, MAX_POINTS
-from swarmshape.serve.work import (MAX_BODY_BYTES, MAX_RENDER_BYTES, OPERATIONS, BadRequest, body_limit, handle,
-                                   warm_up)
+from swarmshape.serve.work import (MAX_BODY_BYTES, MAX_RENDER_BYTES, OPERATIONS, RENDERS, BadRequest, Spooled,
+                                   body_limit, handle, warm_up)
 
 __all__ = ["create_app", "run_server", "MAX_POINTS", "MAX_BODY_BYTES", "MAX_RENDER_BYTES", "API_VERSION",
            "COORDINATE_BOUND_M", "FEATURES", "EXPORT_FORMATS", "BadRequest", "warm_up", "request_log_line"]
@@ -177,9 +180,33 @@ def create_app(*, keys=None, pool=None, log=None, log_json: bool = False):
             chunks.append(chunk)
         return b"".join(chunks)
 
+    async def _spool(request, limit: int) -> Spooled:
+        """A render body written to a temporary file as it arrives (the worker reads it as a stream)."""
+        descriptor, path = tempfile.mkstemp(prefix="swarmshape-render-", suffix=".body")
+        size = 0
+        try:
+            with os.fdopen(descriptor, "wb") as spool:
+                async for chunk in request.stream():
+                    size += len(chunk)
+                    if size > limit:
+                        raise BadRequest(f"request body: larger than {limit} bytes")
+                    spool.write(chunk)
+        except BaseException:
+            os.unlink(path)
+            raise
+        return Spooled(path)
+
     def operation(name):
         async def route(request):
-            raw = await _body(request, body_limit(name))
+            if name not in RENDERS:
+                return await _answer(request, await _body(request, body_limit(name)))
+            raw = await _spool(request, body_limit(name))
+            try:
+                return await _answer(request, raw)
+            finally:
+                os.unlink(raw.path)
+
+        async def _answer(request, raw):
             encoding = request.headers.get("content-encoding", "")
             if pool is None:
                 answer = await run_in_threadpool(handle, name, raw, encoding)

@@ -12,6 +12,7 @@ Operations and their request shapes: :mod:`swarmshape.serve.requests` (plan-*, m
 from __future__ import annotations
 
 import gzip
+import io
 import json
 import os
 import zlib
@@ -23,15 +24,19 @@ from swarmshape.serve.requests import (DecomposeRequest, MatchPointsRequest, Pla
                                        PlanSmartRTHRequest, PlanTakeoffRequest, PlanTransitionRequest,
                                        StaticFormationRequest, check_sizes, one_line)
 
-__all__ = ["Answer", "BadRequest", "handle", "worker_main", "warm_up", "MAX_BODY_BYTES", "MAX_RENDER_BYTES",
-           "OPERATIONS", "body_limit", "json_answer"]
+__all__ = ["Answer", "BadRequest", "Spooled", "handle", "worker_main", "warm_up", "MAX_BODY_BYTES", "MAX_RENDER_BYTES",
+           "OPERATIONS", "RENDERS", "body_limit", "json_answer"]
 
 #: Largest body of a planning request, compressed and decompressed.
 MAX_BODY_BYTES = 64 * 1024 * 1024
-#: Largest body of a render request (a whole show), compressed and decompressed: 16,000 drones for
-#: 5 minutes at 4 samples per second as the plugin sends them (version 2, base64 float32) fit.
-MAX_RENDER_BYTES = 512 * 1024 * 1024
+#: Largest body of a render request (a whole show), compressed and decompressed: 25,000 drones for
+#: 10 minutes at 4 samples per second as the plugin sends them (version 2, base64 float32, 1.28 GB)
+#: fit. The server spools it to a file and the worker reads it as a stream (:func:`render_data`), so
+#: neither holds its text: what the worker holds is the show's samples (20 bytes each).
+MAX_RENDER_BYTES = 2 * 1024 * 1024 * 1024
 RENDERS = ("render", "multi-render")
+#: Where the drones of a render request are: each is read (and its text dropped) as it arrives.
+RENDER_DRONES = ("input", "data", "swarm", "drones")
 OUTPUT_NAMES = {"skyc": "show.skyc", "csv": "show.zip", "plot": "show.pdf"}
 
 
@@ -48,6 +53,12 @@ class Answer(NamedTuple):
 
 class BadRequest(Exception):
     """Answered with status 400 and ``{"detail": message}``."""
+
+
+class Spooled(NamedTuple):
+    """A request body that the server wrote to the file at ``path`` (a render's), read as a stream."""
+
+    path: str
 
 
 def json_answer(data, status: int = 200, points: int = 0, headers=None) -> Answer:
@@ -71,6 +82,63 @@ def _decode(raw: bytes, encoding: str, limit: int) -> dict:
         data = json.loads(raw)
     except (UnicodeDecodeError, json.JSONDecodeError) as error:
         raise BadRequest(f"request body: not valid JSON ({error.__class__.__name__}: {error})") from None
+    if not isinstance(data, dict):
+        raise BadRequest("request body: expected a JSON object")
+    return data
+
+
+class _Inflated:
+    """``read(n)`` of a body, gunzipped if ``encoding`` says so (zlib on blocks of a MiB, so that it
+    runs without the GIL), refused past ``limit`` bytes."""
+
+    BLOCK = 1 << 20
+
+    def __init__(self, source, encoding: str, limit: int):
+        self.source, self.limit, self.total = source, limit, 0
+        self.gzip = encoding.lower() == "gzip"
+        self.inflater = zlib.decompressobj(wbits=16 + zlib.MAX_WBITS) if self.gzip else None
+        self.pending = b""
+
+    def _inflate(self, size: int) -> bytes:
+        while True:
+            if not self.pending:
+                self.pending = self.source.read(self.BLOCK)
+                if not self.pending:
+                    if not self.inflater.eof:
+                        raise BadRequest("request body: not valid gzip (it ends before its end-of-stream marker)")
+                    return b""
+            if self.inflater.eof:  # another gzip member follows
+                self.inflater = zlib.decompressobj(wbits=16 + zlib.MAX_WBITS)
+            try:
+                data = self.inflater.decompress(self.pending, size)
+            except zlib.error as error:
+                raise BadRequest(f"request body: not valid gzip ({error})") from None
+            self.pending = self.inflater.unconsumed_tail or self.inflater.unused_data
+            if data:
+                return data
+
+    def read(self, size: int) -> bytes:
+        data = self._inflate(size) if self.gzip else self.source.read(size)
+        self.total += len(data)
+        if self.total > self.limit:
+            raise BadRequest(f"request body: more than {self.limit} bytes once decompressed")
+        return data
+
+
+def render_data(raw, encoding: str = "", limit: int = MAX_RENDER_BYTES) -> dict:
+    """A render request's JSON read as a stream from ``raw`` (bytes or :class:`Spooled`): as
+    :func:`json.loads` reads it, but each drone of ``input.data.swarm.drones`` already read by
+    :func:`~swarmshape.shows.drone_input` as it arrives (its text never held, a bad drone refused
+    at once); the body is inflated on a thread while it is parsed (:class:`ReadAhead`)."""
+    from swarmshape.io import JSONStreamError, ReadAhead, read_json_stream
+    from swarmshape.shows import drone_input
+
+    with open(raw.path, "rb") if isinstance(raw, Spooled) else io.BytesIO(raw) as source, \
+            ReadAhead(_Inflated(source, encoding, limit)) as stream:
+        try:
+            data = read_json_stream(stream, RENDER_DRONES, drone_input)
+        except JSONStreamError as error:
+            raise BadRequest(f"request body: not valid JSON ({error})") from None
     if not isinstance(data, dict):
         raise BadRequest("request body: expected a JSON object")
     return data
@@ -137,8 +205,9 @@ def handle(operation: str, raw: bytes, encoding: str = "") -> Answer:
     if not _TABLE:
         _TABLE.update(_operations())
     try:
-        data = _decode(raw, encoding, body_limit(operation))
+        limit = body_limit(operation)
         try:
+            data = render_data(raw, encoding, limit) if operation in RENDERS else _decode(raw, encoding, limit)
             return _TABLE[operation](data)
         except ValueError as error:  # the library's one-line refusals (ShowFormatError is one)
             raise BadRequest(str(error).replace("\n", " ")) from None

@@ -22,8 +22,8 @@ from swarmshape.shows.skyc import SkycReport, export_skyc, write_skyc
 from swarmshape.shows.skyc_text import skyc_bytes
 from swarmshape.shows.skyc_read import decode_light_program, read_skyc, show_from_spec
 from swarmshape.shows.svg_points import MAX_SVG_POINTS, SvgPoints, svg_points
-from swarmshape.shows.render import (CHECK_MEMBER, RENDER_MODES, RenderShow, encode_lights, lights_at,
-                                     parse_render_show, render_csv, render_skyc)
+from swarmshape.shows.render import (CHECK_MEMBER, RENDER_MODES, DroneInput, RenderShow, drone_input, encode_lights,
+                                     lights_at, parse_render_show, render_csv, render_skyc)
 
 __all__ = ["CRAZYFLIE_MAX_PIECES", "CRAZYFLIE_HEADER", "Poly7Fit", "Poly7Table", "evaluate", "fit_poly7",
            "room_transform", "run_bounding_box", "CRAZYFLIE_LIMITS", "CrazyflieLimitError", "CrazyflieLimits",
@@ -37,6 +37,7 @@ __all__ += ["Show", "ShowFormatError", "make_show", "show_from_frames", "STUDIO_
 __all__ += ["DECOMPOSE_METHODS", "Decomposition", "TakeoffPlan", "decompose_points", "plan_takeoff", "LandingPlan",
             "plan_landing", "RTH_MODELS", "SmartRTHPlan", "plan_smart_rth", "timeline_clearance", "check_distinct",
             "close_pairs"]
-__all__ += ["CHECK_MEMBER", "RENDER_MODES", "RenderShow", "encode_lights", "lights_at", "parse_render_show",
+__all__ += ["CHECK_MEMBER", "RENDER_MODES", "DroneInput", "RenderShow", "drone_input", "encode_lights", "lights_at",
+            "parse_render_show",
             "render_csv", "render_skyc"]
 __all__ += ["MAX_SVG_POINTS", "SvgPoints", "svg_points"]

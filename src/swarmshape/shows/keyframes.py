@@ -18,10 +18,11 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+from numba import njit
 
 from swarmshape.shows.bezier import positions_at
 
-__all__ = ["Show", "ShowFormatError", "make_show", "show_from_frames", "drone_names", "MIN_STEP_S",
+__all__ = ["Show", "ShowFormatError", "make_show", "show_from_frames", "join_shows", "sample_tangents", "drone_names", "MIN_STEP_S",
            "frame_counts", "flatten_frames"]
 
 MIN_STEP_S = 0.0005  # a segment rounds to at least 1 ms (skybrush-server rounds each dt to 3 decimals, 0 refused)
@@ -137,7 +138,8 @@ def make_show(names, times, positions, controls=None, *, validation=None, lights
     names : sequence of str
         One per drone.
     times, positions : sequences of array_like
-        ``times[i]`` (k_i,) s and ``positions[i]`` (k_i, 3) m: drone ``i``'s keypoints.
+        ``times[i]`` (k_i,) s and ``positions[i]`` (k_i, 3) m: drone ``i``'s keypoints (float32
+        positions stay float32 when every drone's are).
     controls : sequence of array_like, optional
         ``controls[i]`` (k_i, 2, 3) m: the control points of the segment ending at each keypoint,
         NaN rows for straight segments (row 0 must be NaN).
@@ -165,7 +167,8 @@ def make_show(names, times, positions, controls=None, *, validation=None, lights
     for i, name in enumerate(names):
         try:
             t = np.asarray(times[i], float).reshape(-1)
-            p = np.asarray(positions[i], float)
+            p = np.asarray(positions[i])
+            p = p if p.dtype == np.float32 else np.asarray(p, float)
             c = None if controls is None else np.asarray(controls[i], float)
         except (TypeError, ValueError):
             raise ShowFormatError(f"drone {name!r}: times and positions must be numbers") from None
@@ -176,18 +179,76 @@ def make_show(names, times, positions, controls=None, *, validation=None, lights
             raise ShowFormatError(f"drone {name!r}: controls of shape {c.shape}, need {t.shape[0]} x 2 x 3")
         flat_t.append(t)
         flat_p.append(p)
-        flat_c.append(c if c is not None else np.full((t.shape[0], 2, 3), np.nan))
+        flat_c.append(c)
     offsets = np.concatenate([[0], np.cumsum([t.shape[0] for t in flat_t])]).astype(np.int64)
     time_s, position_m = np.concatenate(flat_t), np.concatenate(flat_p)
-    every = np.concatenate(flat_c)
-    curved = ~np.isnan(every).all(axis=(1, 2))
-    control_of = np.full(time_s.shape[0], -1, np.int32)
-    control_of[curved] = np.arange(int(curved.sum()), dtype=np.int32)
-    controls_m = every[curved]
-    if not curved.any():
-        control_of = np.zeros(0, np.int32)
+    del flat_t, flat_p
+    control_of, controls_m = np.zeros(0, np.int32), np.zeros((0, 2, 3))
+    if controls is not None:
+        every = np.concatenate(flat_c)
+        curved = ~np.isnan(every).all(axis=(1, 2))
+        if curved.any():
+            control_of = np.full(time_s.shape[0], -1, np.int32)
+            control_of[curved] = np.arange(int(curved.sum()), dtype=np.int32)
+            controls_m = every[curved]
     _check(names, offsets, time_s, position_m, control_of, controls_m)
     return Show(names, offsets, time_s, position_m, control_of, controls_m, dict(validation or {}), lights)
+
+
+@njit(cache=True)
+def _tangents(offsets, time_s, position_m, out):
+    for i in range(offsets.size - 1):
+        lo, hi = offsets[i], offsets[i + 1]
+        if hi - lo < 2:
+            continue
+        for c in range(3):
+            out[lo, c] = (float(position_m[lo + 1, c]) - float(position_m[lo, c])) / (time_s[lo + 1] - time_s[lo])
+            out[hi - 1, c] = (float(position_m[hi - 1, c]) - float(position_m[hi - 2, c])) / \
+                (time_s[hi - 1] - time_s[hi - 2])
+        for k in range(lo + 1, hi - 1):
+            before, after = time_s[k] - time_s[k - 1], time_s[k + 1] - time_s[k]
+            a = -after / (before * (before + after))
+            b = (after - before) / (before * after)
+            w = before / (after * (before + after))
+            for c in range(3):
+                out[k, c] = a * float(position_m[k - 1, c]) + b * float(position_m[k, c]) + w * float(position_m[k + 1, c])
+
+
+def sample_tangents(offsets, time_s, position_m) -> np.ndarray:
+    """(K, 3) m/s: each drone's velocity at its samples, as :func:`numpy.gradient` gives it per drone
+    (second-order differences inside, one-sided at both ends, zero for a single sample), for every
+    drone at once on the flat layout of :class:`Show` (compiled; float32 positions give float32)."""
+    position_m = np.asarray(position_m)
+    if position_m.dtype != np.float32:
+        position_m = np.asarray(position_m, float)
+    out = np.zeros(position_m.shape, position_m.dtype)
+    _tangents(np.asarray(offsets, np.int64), np.asarray(time_s, float), position_m, out)
+    return out
+
+
+def join_shows(shows, *, validation=None, lights=None) -> Show:
+    """One :class:`Show` of the drones of ``shows`` (a sequence), in order (validation and lights
+    as in :func:`make_show`)."""
+    shows = list(shows)
+    if not shows:
+        raise ShowFormatError("the show has no drones")
+    if len(shows) == 1:
+        only = shows[0]
+        return Show(only.names, only.offsets, only.time_s, only.position_m, only.control_of, only.controls_m,
+                    dict(validation or {}), lights)
+    keypoints = np.cumsum([0] + [show.n_keypoints for show in shows])
+    controls = np.cumsum([0] + [show.controls_m.shape[0] for show in shows])
+    offsets = np.concatenate([shows[0].offsets[:1]] + [show.offsets[1:] + base for show, base in
+                                                       zip(shows, keypoints[:-1])]).astype(np.int64)
+    control_of = np.zeros(0, np.int32)
+    if any(show.curved for show in shows):
+        control_of = np.concatenate([np.where(show.control_of >= 0, show.control_of + base, -1) if show.control_of.size
+                                     else np.full(show.n_keypoints, -1) for show, base in zip(shows, controls[:-1])])
+        control_of = control_of.astype(np.int32)
+    return Show(tuple(name for show in shows for name in show.names), offsets,
+                np.concatenate([show.time_s for show in shows]), np.concatenate([show.position_m for show in shows]),
+                control_of, np.concatenate([show.controls_m.reshape(-1, 2, 3) for show in shows]),
+                dict(validation or {}), lights)
 
 
 def frame_counts(alive, n_frames: int, n_drones: int) -> np.ndarray:

@@ -46,7 +46,8 @@ from numba import njit
 
 from swarmshape.io import write_atomic
 from swarmshape.shows.bezier import cubic_point, piece
-from swarmshape.shows.keyframes import (Show, drone_names, flatten_frames, frame_counts, make_show, MIN_STEP_S)
+from swarmshape.shows.keyframes import (MIN_STEP_S, Show, drone_names, flatten_frames, frame_counts, make_show,
+                                        sample_tangents)
 from swarmshape.shows.skybrush import ROLE_COLOURS
 from swarmshape.shows.skyc_text import skyc_bytes
 
@@ -417,12 +418,11 @@ def fit_samples(names, times, positions, velocities=None, *, max_deviation_m: fl
     """
     max_deviation_m = _checked_deviation(max_deviation_m)
     samples = make_show(names, times, positions)  # validates: lengths, finite numbers, increasing times
-    t, p = samples.time_s, np.asarray(samples.position_m, float)
+    t, p = samples.time_s, samples.position_m  # float32 positions stay float32 (a show of millions of samples)
     if velocities is None:
-        v = np.concatenate([np.gradient(p[lo:hi], t[lo:hi], axis=0) if hi - lo > 1 else np.zeros((hi - lo, 3))
-                            for lo, hi in zip(samples.offsets[:-1], samples.offsets[1:])])
+        v = sample_tangents(samples.offsets, t, p)
     else:
-        v = np.concatenate([np.asarray(each, float).reshape(-1, 3) for each in velocities])
+        v = np.concatenate([np.asarray(each, p.dtype).reshape(-1, 3) for each in velocities])
         if v.shape != p.shape or not np.isfinite(v).all():
             raise ValueError(f"velocities: need finite (k, 3) arrays matching the positions, got {v.shape} values")
     return _fitted(samples.names, samples.offsets, t, p, v, max_deviation_m, lights)

@@ -26,7 +26,7 @@ import numpy as np
 from swarmshape.shows.keyframes import Show, drone_names, make_show
 from swarmshape.shows.skybrush import SkybrushFormatError
 
-__all__ = ["read_skyc", "show_from_spec", "decode_light_program", "is_skyc"]
+__all__ = ["read_skyc", "show_from_spec", "keypoint_trajectory", "decode_light_program", "is_skyc"]
 
 NUMBER = (int, float)
 
@@ -109,7 +109,9 @@ def _numbers(values, what: str, count: int | None = None) -> np.ndarray:
     return array
 
 
-def _trajectory(trajectory, name: str):
+def keypoint_trajectory(trajectory, name: str):
+    """``(times_s (k,), positions_m (k, 3), controls_m (k, 2, 3), NaN rows for straight segments)`` of
+    a version 1 trajectory object; ValueError (one line, the keypoint named) if it breaks the rules."""
     if not isinstance(trajectory, dict):
         raise ValueError("trajectory must be an object")
     if trajectory.get("version") != 1:
@@ -192,7 +194,7 @@ def show_from_spec(spec, source: str = "show.json") -> Show:
         if not isinstance(settings, dict) or settings.get("trajectory") is None:
             raise SkybrushFormatError(f"{source}: drone {name!r}: no settings.trajectory")
         try:
-            t, p, c = _trajectory(settings["trajectory"], name)
+            t, p, c = keypoint_trajectory(settings["trajectory"], name)
         except ValueError as error:
             raise SkybrushFormatError(f"{source}: drone {name!r}: {error}") from None
         names.append(name)
