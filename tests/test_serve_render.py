@@ -117,7 +117,15 @@ def test_a_streamed_render_is_the_render_of_the_whole_document(version):
     request["input"]["data"]["swarm"]["drones"][3]["settings"]["lights"]["data"][1][1] = [1, 2, 3]
     streamed = handle("multi-render", gzip.compress(json.dumps(request, indent=1).encode()), "gzip")
     whole = render(json.loads(json.dumps(request)), multi=True)
-    assert streamed.status == 200 and streamed.body == whole.body and streamed.headers == whole.headers
+    assert streamed.status == 200 and streamed.headers == whole.headers
+    assert zip_members(streamed.body) == zip_members(whole.body)  # the members' times are the clock's
+
+
+def zip_members(body: bytes) -> dict:
+    """Every member of a ZIP by name, a ZIP inside it read the same way (not its bytes: they hold times)."""
+    with zipfile.ZipFile(io.BytesIO(body)) as archive:
+        members = {name: archive.read(name) for name in archive.namelist()}
+    return {name: zip_members(data) if data[:4] == b"PK\x03\x04" else data for name, data in members.items()}
 
 
 def test_a_production_fit_in_blocks_joins_every_drone_within_the_deviation(monkeypatch, tmp_path):
