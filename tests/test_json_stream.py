@@ -127,3 +127,57 @@ def test_read_ahead_gives_the_stream_in_order_then_its_error_and_restores_the_sw
     with ReadAhead(io.BytesIO(b"y" * 100), chunk_bytes=1, depth=1) as stream:
         assert stream.read() == b"y"  # leaving early stops the thread
     assert sys.getswitchinterval() == before
+
+
+def test_a_long_value_is_read_in_doubling_steps_not_a_chunk_at_a_time(monkeypatch):
+    """A value longer than the text in hand is re-read with as much again: for a value of S bytes from a
+    stream that gives one small chunk a read, the reader refills O(log S) times (not S / chunk)."""
+    from swarmshape.io import json_stream
+
+    class Trickle:  # as ReadAhead: one chunk a read, whatever is asked
+        def __init__(self, data):
+            self.data, self.at = data, 0
+
+        def read(self, size):
+            part = self.data[self.at:self.at + 4096]
+            self.at += len(part)
+            return part
+
+    refills = []
+    more = json_stream._Text.more
+    monkeypatch.setattr(json_stream._Text, "more", lambda self, at_least=0: refills.append(1) or more(self, at_least))
+    text = b'{"a": ["' + b"x" * (4 << 20) + b'"]}'
+    assert read_json_stream(Trickle(text), ("a",), lambda k, item: len(item), chunk_bytes=4096) == {"a": [4 << 20]}
+    assert len(refills) <= 2 * 12 + 8  # 4 MiB / 4 KiB = 2**10 chunks
+    with pytest.raises(JSONStreamError, match="a value of more than 1000000 characters at character 7"):
+        read_json_stream(Trickle(text[:-3]), ("a",), lambda k, item: item, chunk_bytes=4096, max_value_chars=10**6)
+
+
+@pytest.mark.parametrize("encoding", ["utf-8-sig", "utf-16", "utf-16-le", "utf-32"])
+def test_bytes_are_decoded_as_json_loads_decodes_them(encoding):
+    document = {"input": {"data": {"swarm": {"drones": ["é😀", 1]}}}, "b": "\u2028"}
+    text = json.dumps(document, ensure_ascii=False).encode(encoding)
+    assert read(text, 3, lambda k, item: item) == json.loads(text) == document
+    lone = b'{"a": "\xed\xa0\x80"}'  # a lone surrogate, UTF-8 encoded: json.loads passes it
+    assert read_json_stream(io.BytesIO(lone), ("a",), lambda k, item: item) == json.loads(lone)
+
+
+def test_overlapping_read_aheads_restore_the_switch_interval_once_the_last_leaves():
+    import sys
+
+    from swarmshape.io.json_stream import ReadAhead
+
+    before = sys.getswitchinterval()
+    first = ReadAhead(io.BytesIO(b"a")).__enter__()
+    second = ReadAhead(io.BytesIO(b"b")).__enter__()
+    first.__exit__(None, None, None)
+    assert sys.getswitchinterval() <= ReadAhead.SWITCH_INTERVAL_S
+    second.__exit__(None, None, None)
+    assert sys.getswitchinterval() == before
+
+
+@pytest.mark.parametrize("text,message", [(b'{"a": [' + b"1" * 5000 + b"]}", "4300 digits"),
+                                          (b'{"b": ' + b"[" * 100000 + b"]" * 100000 + b"}", "nested too deeply")])
+def test_what_the_decoder_cannot_take_is_a_stream_error(text, message):
+    with pytest.raises(JSONStreamError, match=message):
+        read_json_stream(io.BytesIO(text), ("a",), lambda k, item: item)

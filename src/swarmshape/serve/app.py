@@ -196,10 +196,17 @@ def create_app(*, keys=None, pool=None, log=None, log_json: bool = False):
             raise
         return Spooled(path)
 
+    def _busy():
+        return JSONResponse({"detail": f"swarmshape serve is busy: {pool.workers} requests are running "
+                                       f"and {pool.queue_size} waiting; try again in a few seconds"},
+                            status_code=500, headers={"Retry-After": "5"})
+
     def operation(name):
         async def route(request):
             if name not in RENDERS:
                 return await _answer(request, await _body(request, body_limit(name)))
+            if pool is not None and pool.full:  # before a render body of up to 2 GiB is spooled to disk
+                return _busy()
             raw = await _spool(request, body_limit(name))
             try:
                 return await _answer(request, raw)
@@ -214,9 +221,7 @@ def create_app(*, keys=None, pool=None, log=None, log_json: bool = False):
                 try:
                     answer = await pool.submit(name, raw, encoding)
                 except Busy:
-                    return JSONResponse({"detail": f"swarmshape serve is busy: {pool.workers} requests are running "
-                                                   f"and {pool.queue_size} waiting; try again in a few seconds"},
-                                        status_code=500, headers={"Retry-After": "5"})
+                    return _busy()
             request.scope.setdefault("state", {})["points"] = answer.points
             return Response(answer.body, status_code=answer.status, media_type=answer.media_type,
                             headers=answer.headers)

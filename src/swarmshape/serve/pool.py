@@ -136,13 +136,22 @@ class WorkerPool:
     def waiting(self) -> int:
         return self._jobs.qsize()
 
+    def _full(self) -> bool:
+        idle = self._running < self.workers and self._jobs.qsize() < self.workers - self._running
+        return not idle and self._jobs.qsize() >= self._open
+
+    @property
+    def full(self) -> bool:
+        """Whether :meth:`submit` would now raise :class:`Busy` (checked before a render body is read)."""
+        with self._lock:
+            return self._full()
+
     async def submit(self, operation: str, raw: bytes, encoding: str) -> Answer:
         """The answer of a worker to the job; :class:`Busy` at once when ``workers`` run and ``queue`` wait."""
         loop = asyncio.get_running_loop()
         future = loop.create_future()
         with self._lock:
-            idle = self._running < self.workers and self._jobs.qsize() < self.workers - self._running
-            if not idle and self._jobs.qsize() >= self._open:
+            if self._full():
                 raise Busy()
             try:
                 self._jobs.put_nowait((future, loop, (operation, raw, encoding)))

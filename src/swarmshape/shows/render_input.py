@@ -99,7 +99,10 @@ def _samples(name: str, trajectory: dict):
         if not isinstance(points, list) or not all(isinstance(p, list) and len(p) == 4 and
                                                    all(type(v) in (int, float) for v in p) for p in points):
             _fail(f"drone {name!r}: trajectory version 0: points must be [t, x, y, z] numbers")
-        table = np.asarray(points, np.float64).reshape(-1, 4)
+        try:
+            table = np.asarray(points, np.float64).reshape(-1, 4)
+        except OverflowError:
+            _fail(f"drone {name!r}: trajectory version 0: a number is too large for a float")
         times, positions = table[:, 0].copy(), table[:, 1:].copy()
     if times.shape[0] == 0:
         _fail(f"drone {name!r}: trajectory has no points")
@@ -140,7 +143,10 @@ def _light_steps(name: str, lights):
     rgb = _colours(data)
     if rgb is None:
         _fail(f"drone {name!r}: lights.data must be [t, [r, g, b] integers 0-255, is_fade] entries")
-    times = np.array([p[0] for p in data], float)
+    try:
+        times = np.array([p[0] for p in data], float)
+    except OverflowError:
+        times = np.array([np.inf])
     if not np.isfinite(times).all() or (np.diff(times) < 0).any():
         _fail(f"drone {name!r}: lights.data: times must be finite and never go back")
     fade = np.array([bool(p[2]) if len(p) == 3 else False for p in data])
@@ -160,7 +166,7 @@ def drone_input(index: int, drone) -> DroneInput:
         _fail(f"drone {index + 1}: no settings")
     given = own.get("name")
     name = str(given) if isinstance(given, (str, int)) and str(given) else None
-    called = name if name is not None else f"{index + 1}"
+    called = name if name is not None else f"#{index + 1} (unnamed)"
     trajectory = own.get("trajectory")
     if not isinstance(trajectory, dict) or trajectory.get("version") not in (0, 1, 2):
         _fail(f"drone {called!r}: trajectory must be an object of version 0, 1 or 2, got "
@@ -169,6 +175,8 @@ def drone_input(index: int, drone) -> DroneInput:
     if version == 1:
         try:
             times, positions, controls = keypoint_trajectory(trajectory, called)
+        except OverflowError:
+            _fail(f"input.data: drone {called!r}: a number is too large for a float")
         except ValueError as error:
             _fail(f"input.data: drone {called!r}: {error}")
     else:
