@@ -189,7 +189,7 @@ def test_the_curve_pass_in_blocks_of_windows_is_one_pass(threads):
     windows = check_windows(show)
     index, rows, count = _new_store()
     closest = np.array([np.inf, -1.0, -1.0, 0.0])
-    rows, count = _general(*show.arrays(), windows, 3.0, -np.inf, 1e-3, index, rows, count, closest)
+    rows, count = _general(*show.arrays(), windows, 3.0, -np.inf, 1e-3, 4, index, rows, count, closest)
     previous = numba.get_num_threads()
     numba.set_num_threads(threads)
     try:

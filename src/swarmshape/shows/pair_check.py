@@ -22,7 +22,9 @@ Time is cut into windows (:func:`pair_pass`'s ``windows``; see
    has been found yet or the lower bound is more than ``tol`` below the best found, to 2⁻⁴⁰ of the
    piece. So no approach under ``d`` is missed, and each reported one is within ``tol`` of the truth.
 
-The windows are checked in blocks on ``numba.get_num_threads()`` threads
+The candidates of four windows at a time come from one grid of the drones' boxes over them, each
+window's pairs then filtered by its own boxes (the pairs its own grid gives, tested in order of
+``i``, then ``j``); the windows are checked in blocks on ``numba.get_num_threads()`` threads
 (:func:`~swarmshape.shows.blocks.in_blocks`), each block with its own record, merged as one pass
 over all the windows would have kept them (:func:`_merged`).
 
@@ -322,40 +324,75 @@ def _keep(i, j, best, best_t, low, d, n, closest, index, rows, count):
     return rows, count
 
 
+@njit(cache=True)
+def _sorted_pairs(pairs, n):
+    """``pairs`` (P, 2) in order of ``i``, then ``j``: the order each window's pairs are tested in."""
+    return pairs[np.argsort(pairs[:, 0] * n + pairs[:, 1])]
+
+
 @njit(cache=True, nogil=True)
-def _general(offsets, time, pos, control_of, controls, windows, d, floor, tol, index, rows, count, closest):
+def _general(offsets, time, pos, control_of, controls, windows, d, floor, tol, group, index, rows, count, closest):
+    """The pass over ``windows``: each drone's box per window, candidates from the boxes over
+    ``group`` windows at a time (in order of ``i``, then ``j``), each window's pairs filtered by that
+    window's boxes (both reach ``floor``; closer than ``d`` on every axis: the pairs the window's
+    own grid would give), then their closest approach."""
     n = offsets.size - 1
     ptr = offsets[:-1].copy()
-    boxes = np.empty((n, 6))
-    cached = np.empty((n, 4, 3))  # each drone's piece when the window is a single one
-    straight = np.zeros(n, np.bool_)
-    single = np.zeros(n, np.bool_)
+    ptrs = np.empty((group, n), np.int64)
+    boxes = np.empty((group, n, 6))
+    union = np.empty((n, 6))
+    cached = np.empty((group, n, 4, 3))  # each drone's piece when the window is a single one
+    straight = np.zeros((group, n), np.bool_)
+    single = np.zeros((group, n), np.bool_)
     ci, cj = np.empty((4, 3)), np.empty((4, 3))
     work = np.empty((2, 4, 3))
     stack = np.empty((2 * MAX_DEPTH + 4, 2, 4, 3))
     spans = np.empty((2 * MAX_DEPTH + 4, 3))
     rel, points = np.empty((4, 3)), np.empty((2, 3))
     buf = (ci, cj, work, stack, spans, rel, points)
-    for w in range(windows.size - 1):
-        wa, wb = windows[w], windows[w + 1]
+    windows_n = windows.size - 1
+    for first in range(0, windows_n, group):
+        taken = min(group, windows_n - first)
+        for g in range(taken):
+            wa, wb = windows[first + g], windows[first + g + 1]
+            for i in range(n):
+                k, hi = ptr[i], offsets[i + 1]
+                while k < hi and time[k] <= wa:
+                    k += 1
+                ptr[i] = k
+                ptrs[g, i] = k
+                straight[g, i], single[g, i] = _box(time, pos, control_of, controls, offsets[i], hi, k, wa, wb,
+                                                    cached[g, i], work, boxes[g, i])
         for i in range(n):
-            k, hi = ptr[i], offsets[i + 1]
-            while k < hi and time[k] <= wa:
-                k += 1
-            ptr[i] = k
-            straight[i], single[i] = _box(time, pos, control_of, controls, offsets[i], hi, k, wa, wb, cached[i], work,
-                                          boxes[i])
-        pairs = _candidates(boxes, d, floor)
-        for p in range(pairs.shape[0]):
-            i, j = pairs[p, 0], pairs[p, 1]
-            if single[i] and single[j]:
-                best, u, low = _piece_pair(cached[i], straight[i], cached[j], straight[j], floor, d, tol, np.inf,
-                                           stack, spans, rel, points)
-                best_t = wa + max(u, 0.0) * (wb - wa)
-            else:
-                best, best_t, low = _pair_window(time, pos, control_of, controls, offsets[i], offsets[i + 1], ptr[i],
-                                                 offsets[j], offsets[j + 1], ptr[j], wa, wb, floor, d, tol, buf)
-            rows, count = _keep(i, j, best, best_t, low, d, n, closest, index, rows, count)
+            for c in range(3):
+                low, high = boxes[0, i, c], boxes[0, i, 3 + c]
+                for g in range(1, taken):
+                    low, high = min(low, boxes[g, i, c]), max(high, boxes[g, i, 3 + c])
+                union[i, c], union[i, 3 + c] = low, high
+        pairs = _sorted_pairs(_candidates(union, d, floor), n)
+        for g in range(taken):
+            wa, wb = windows[first + g], windows[first + g + 1]
+            box = boxes[g]
+            for p in range(pairs.shape[0]):
+                i, j = pairs[p, 0], pairs[p, 1]
+                if box[i, 5] < floor or box[j, 5] < floor:
+                    continue
+                apart = False
+                for c in range(3):
+                    if box[i, c] > box[j, 3 + c] + d or box[j, c] > box[i, 3 + c] + d:
+                        apart = True
+                        break
+                if apart:
+                    continue
+                if single[g, i] and single[g, j]:
+                    best, u, low = _piece_pair(cached[g, i], straight[g, i], cached[g, j], straight[g, j], floor, d,
+                                               tol, np.inf, stack, spans, rel, points)
+                    best_t = wa + max(u, 0.0) * (wb - wa)
+                else:
+                    best, best_t, low = _pair_window(time, pos, control_of, controls, offsets[i], offsets[i + 1],
+                                                     ptrs[g, i], offsets[j], offsets[j + 1], ptrs[g, j], wa, wb, floor,
+                                                     d, tol, buf)
+                rows, count = _keep(i, j, best, best_t, low, d, n, closest, index, rows, count)
     return rows, count
 
 
@@ -430,8 +467,10 @@ def pair_pass(offsets, time, pos, control_of, controls, windows, d, floor, tol, 
         m: only moments when both drones are at or above it count (``-inf``: all).
     tol : float
         m: how close to the true minimum each reported distance is (curves).
-    frames_per_block, group : int
-        The straight shared-timeline path: frames transposed per block, windows per candidate grid.
+    frames_per_block : int
+        The straight shared-timeline path: frames transposed per block.
+    group : int
+        Windows per candidate grid (both paths; each window's pairs are then filtered by its own boxes).
 
     Returns
     -------
@@ -453,7 +492,7 @@ def pair_pass(offsets, time, pos, control_of, controls, windows, d, floor, tol, 
             index, rows, count = _new_store()
             closest = np.array([np.inf, -1.0, -1.0, 0.0])
             rows, count = _general(offsets, time, pos, control_of, controls, windows[lo:hi + 1], float(d), float(floor),
-                                   float(tol), index, rows, count, closest)
+                                   float(tol), group, index, rows, count, closest)
             return rows[:count], closest
         return _merged(in_blocks(run, windows.size - 1), n)
     by_drone = pos.reshape(n, frames, 3)
