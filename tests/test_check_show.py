@@ -174,7 +174,8 @@ def test_the_grid_finds_every_pair_a_brute_force_finds():
 def test_the_curve_pass_in_blocks_of_windows_is_one_pass(threads):
     """The pair pass over Bézier curves runs in blocks of windows on threads, each with its own record:
     merged, the pairs, their smallest distances and times, their bounds, the order they were found and
-    the closest approach are bit for bit those of one pass over every window."""
+    the closest approach are bit for bit those of one pass over every window; and candidates from a
+    grid over four windows give what each window's own grid gives."""
     import numba
 
     from swarmshape.shows.pair_check import _general, _new_store
@@ -199,6 +200,11 @@ def test_the_curve_pass_in_blocks_of_windows_is_one_pass(threads):
     assert windows.size > 16 and count > 30  # pairs found in several blocks
     np.testing.assert_array_equal(blocked, rows[:count])
     np.testing.assert_array_equal(blocked_closest, closest)
+    for floor in (-np.inf, 14.0):  # candidates from each window's own grid: the same pairs, in the same order
+        one, one_closest = pair_pass(*show.arrays(), windows, 3.0, floor, 1e-3, group=1)
+        four, four_closest = pair_pass(*show.arrays(), windows, 3.0, floor, 1e-3, group=4)
+        np.testing.assert_array_equal(one, four)
+        np.testing.assert_array_equal(one_closest, four_closest)
 
 
 @pytest.mark.parametrize("case", ["unknown file", "no drones", "unequal lengths", "NaN", "inf", "time going back",
