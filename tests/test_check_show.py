@@ -11,6 +11,7 @@ from swarmshape.cli import main
 from swarmshape.shows import (STUDIO_LIMITS, ShowFormatError, ShowLimits, check_show, load_show, make_show,
                               sampled_misses, show_from_frames)
 from swarmshape.shows.pair_check import pair_pass
+from swarmshape.shows.show_check import check_windows
 
 T = np.round(np.arange(0, 2.001, 0.25), 3)  # keyframes at 4 fps
 
@@ -205,6 +206,23 @@ def test_the_curve_pass_in_blocks_of_windows_is_one_pass(threads):
         four, four_closest = pair_pass(*show.arrays(), windows, 3.0, floor, 1e-3, group=4)
         np.testing.assert_array_equal(one, four)
         np.testing.assert_array_equal(one_closest, four_closest)
+
+
+@pytest.mark.parametrize("group", [1, 4])
+def test_two_drones_d_apart_to_the_last_bit_share_a_grid_cell_whatever_its_size(group):
+    """A and B hover ``fl(x + d) - x`` apart (x just under 15 m); C flies far away, which sets the
+    grid's cell size. The grid must still pair A and B (the box test accepts them): the closest
+    approach is theirs, for any grouping of windows."""
+    x = np.nextafter(15.0, 0.0)
+    t = np.arange(0.0, 65.0)
+    show = make_show(["A", "B", "C"], [[0.0, 64.0], [0.0, 64.0], t],
+                     [[[x, 0, 10], [x, 0, 10]], [[x + 2.0, 0, 10], [x + 2.0, 0, 10]],
+                      np.c_[1000 + 12 * t, np.zeros_like(t), np.full_like(t, 10)]])
+    rows, closest = pair_pass(*show.arrays(), check_windows(show), 2.0, -np.inf, 1e-3, group=group)
+    assert rows.shape[0] == 0 and closest[1:3].tolist() == [0.0, 1.0]
+    assert closest[0] == pytest.approx(2.0, abs=1e-12)
+    with pytest.raises(ValueError, match="group and frames_per_block: must be positive"):
+        pair_pass(*show.arrays(), check_windows(show), 2.0, -np.inf, 1e-3, group=0)
 
 
 @pytest.mark.parametrize("case", ["unknown file", "no drones", "unequal lengths", "NaN", "inf", "time going back",

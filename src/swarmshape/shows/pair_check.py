@@ -53,6 +53,7 @@ __all__ = ["pair_pass", "MAX_DEPTH", "ALLOWANCE_M"]
 MAX_DEPTH = 40
 ALLOWANCE_M = 1e-6  # numerical allowance: a pair counts as closer than d below d - 1 µm
 BIG_CELLS = 64
+EPSILON = float(np.finfo(np.float64).eps)
 
 
 @njit(cache=True)
@@ -175,11 +176,15 @@ def _candidates(boxes, d, floor):
     m = active.size
     if m < 2:
         return np.empty((0, 2), np.int64)
-    half = 0.5 * d
-    extent = 0.0
+    extent, scale = 0.0, 0.0
     for a in range(m):
         i = active[a]
         extent += max(boxes[i, 3] - boxes[i, 0], boxes[i, 4] - boxes[i, 1], boxes[i, 5] - boxes[i, 2])
+        for c in range(6):
+            scale = max(scale, abs(boxes[i, c]))
+    # boxes grown by d / 2 and a few units in the last place of the coordinates: two boxes that
+    # _push_overlap accepts (within d, rounded) always share a cell, whatever the cell size
+    half = 0.5 * d + 8.0 * EPSILON * (scale + d)
     size = 2.0 * (d + extent / max(m, 1))
     cells = np.empty((m, 6), np.int64)
     big = np.zeros(m, np.bool_)
@@ -481,6 +486,9 @@ def pair_pass(offsets, time, pos, control_of, controls, windows, d, floor, tol, 
         (4,): ``distance, i, j, time`` of the closest approach among the candidate pairs (distance
         inf when no pair ever was one).
     """
+    if int(group) < 1 or int(frames_per_block) < 1:
+        raise ValueError(f"group and frames_per_block: must be positive numbers of windows, got {group!r} and "
+                         f"{frames_per_block!r}")
     n = offsets.size - 1
     index, rows, count = _new_store()
     closest = np.array([np.inf, -1.0, -1.0, 0.0])
