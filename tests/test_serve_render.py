@@ -17,6 +17,8 @@ import zipfile
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from swarmshape.shows import read_skybrush, read_skyc
 
@@ -200,6 +202,20 @@ def test_render_csv_is_the_importers_layout_at_fps(server, tmp_path):  # noqa: F
     assert colours[0].tolist() == [255, 0, 0] and colours[-1].tolist() == [0, 255, 0]
     with zipfile.ZipFile(io.BytesIO(body)) as archive:
         assert archive.read("Drone 1.csv").decode().splitlines()[0] == "Time_msec,X,Y,Z,R,G,B"
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.tuples(st.integers(0, 10**12), st.integers(-10**10, 10**10), st.integers(-10**10, 10**10),
+                          st.integers(-2500, 2500), st.integers(0, 255), st.integers(0, 255), st.integers(0, 255)),
+                min_size=1, max_size=40))
+def test_csv_rows_are_the_python_formatting_of_each_row(rows):
+    """The compiled CSV writer gives what ``f"{ms},{x / 1000:.3f},…"`` gives, row for row (signs,
+    zeros, fractions under a metre, long times)."""
+    from swarmshape.shows.render import csv_rows
+
+    expected = "".join(f"{r[0]},{r[1] / 1000:.3f},{r[2] / 1000:.3f},{r[3] / 1000:.3f},{r[4]},{r[5]},{r[6]}\n"
+                       for r in rows)
+    assert csv_rows(np.array(rows, np.int64)) == expected.encode()
 
 
 def test_multi_render_answers_one_zip_of_every_output(server, tmp_path):  # noqa: F811

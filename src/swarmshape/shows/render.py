@@ -18,6 +18,7 @@ import math
 import zipfile
 
 import numpy as np
+from numba import njit
 
 from swarmshape.shows.keyframes import ShowFormatError
 from swarmshape.shows.render_input import RENDER_MODES, DroneInput, RenderShow, drone_input, parse_render_show
@@ -27,6 +28,7 @@ from swarmshape.shows.skyc_text import skyc_bytes
 __all__ = ["RenderShow", "DroneInput", "drone_input", "parse_render_show", "render_skyc", "render_csv",
            "encode_lights", "lights_at", "RENDER_MODES", "CHECK_MEMBER"]
 
+CSV_HEADER = b"Time_msec,X,Y,Z,R,G,B\n"
 CHECK_MEMBER = "swarmshape/show-check.json"  # the show check's report inside a rendered .skyc
 TICKS_PER_S = 50
 _PREFIX = b'{"version":1,"environment":{"type":"outdoor"},'
@@ -119,6 +121,53 @@ def render_skyc(render: RenderShow, check=None) -> bytes:
     return buffer.getvalue()
 
 
+@njit(cache=True)
+def _digits(value, out, at):
+    """``value`` >= 0 in decimal at ``out[at:]``; the position after it."""
+    if value == 0:
+        out[at] = 48
+        return at + 1
+    start = at
+    while value > 0:
+        out[at] = 48 + value % 10
+        value //= 10
+        at += 1
+    out[start:at] = out[start:at][::-1].copy()
+    return at
+
+
+@njit(cache=True)
+def _rows(table, out):
+    at = 0
+    for r in range(table.shape[0]):
+        for c in range(7):
+            value = table[r, c]
+            if value < 0:
+                out[at] = 45  # "-"
+                at += 1
+                value = -value
+            if 1 <= c <= 3:  # millimetres as metres with three decimals
+                at = _digits(value // 1000, out, at)
+                out[at] = 46  # "."
+                fraction = value % 1000
+                out[at + 1], out[at + 2], out[at + 3] = 48 + fraction // 100, 48 + fraction // 10 % 10, 48 + fraction % 10
+                at += 4
+            else:
+                at = _digits(value, out, at)
+            out[at] = 44 if c < 6 else 10  # "," or a new line
+            at += 1
+    return at
+
+
+def csv_rows(table) -> bytes:
+    """The CSV rows ``ms,x,y,z,r,g,b`` (a new line after each) of ``table`` (T, 7) int64: time in ms,
+    position in mm (written in metres to three decimals, as ``f"{mm / 1000:.3f}"`` writes it), colour;
+    compiled (no Python formatting per row)."""
+    table = np.ascontiguousarray(table, np.int64)
+    out = np.empty(table.shape[0] * 7 * 21 + 1, np.uint8)  # an int64 is at most 20 digits and a sign
+    return out[:_rows(table, out)].tobytes()
+
+
 def render_csv(render: RenderShow, fps: float = 4.0) -> bytes:
     """Skybrush's zipped CSV of ``render`` (the layout of the plugin's importer and of
     :func:`~swarmshape.shows.skybrush.export_skybrush`): one ``NAME.csv`` per drone, header
@@ -139,7 +188,5 @@ def render_csv(render: RenderShow, fps: float = 4.0) -> bytes:
             for j, i in enumerate(block):
                 rgb = lights_at(render.lights[i], times)
                 table = np.column_stack([ms, np.round(positions[j] * 1000.0).astype(np.int64), rgb])
-                rows = "\n".join(f"{r[0]},{r[1] / 1000:.3f},{r[2] / 1000:.3f},{r[3] / 1000:.3f},{r[4]},{r[5]},{r[6]}"
-                                 for r in table.tolist())
-                archive.writestr(f"{show.names[i]}.csv", "Time_msec,X,Y,Z,R,G,B\n" + rows + "\n")
+                archive.writestr(f"{show.names[i]}.csv", CSV_HEADER + csv_rows(table))
     return buffer.getvalue()
