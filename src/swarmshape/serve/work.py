@@ -32,7 +32,7 @@ MAX_BODY_BYTES = 64 * 1024 * 1024
 #: Largest body of a render request (a whole show), compressed and decompressed: 25,000 drones for
 #: 10 minutes at 4 samples per second as the plugin sends them (version 2, base64 float32, 1.28 GB)
 #: fit. The server spools it to a file and the worker reads it as a stream (:func:`render_data`), so
-#: neither holds its text: what the worker holds is the show's samples (20 bytes each).
+#: neither holds its text: what the worker holds is the show's samples as sent (16 bytes each).
 MAX_RENDER_BYTES = 2 * 1024 * 1024 * 1024
 RENDERS = ("render", "multi-render")
 #: Where the drones of a render request are: each is read (and its text dropped) as it arrives.
@@ -197,8 +197,9 @@ OPERATIONS = ("match-points", "plan-transition", "plan-takeoff", "decompose", "p
 _TABLE = {}
 
 
-def handle(operation: str, raw: bytes, encoding: str = "") -> Answer:
-    """The answer to ``POST operations/<operation>`` with body ``raw`` (``Content-Encoding`` ``encoding``).
+def handle(operation: str, raw, encoding: str = "") -> Answer:
+    """The answer to ``POST operations/<operation>`` with body ``raw`` (bytes, or for a render a
+    :class:`Spooled` file; ``Content-Encoding`` ``encoding``).
 
     Malformed or refused input is status 400 with a one-line ``detail``; a computation that fails on
     valid input is status 500 with one line (never a traceback)."""
