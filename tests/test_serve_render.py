@@ -280,6 +280,8 @@ BAD_RENDERS = [
     ("mixed versions", _mixed, "have trajectory versions 0 and 2"),
     ("string number", lambda d, r: d[0]["settings"]["trajectory"]["points"][0].__setitem__(1, "1"),
      "points must be [t, x, y, z] numbers"),
+    ("boolean version", lambda d, r: d[0]["settings"]["trajectory"].update(version=True),
+     "drone 'Drone 1': trajectory must be an object of version 0, 1 or 2, got True"),
 ]
 
 

@@ -168,7 +168,8 @@ def drone_input(index: int, drone) -> DroneInput:
     name = str(given) if isinstance(given, (str, int)) and str(given) else None
     called = name if name is not None else f"#{index + 1} (unnamed)"
     trajectory = own.get("trajectory")
-    if not isinstance(trajectory, dict) or trajectory.get("version") not in (0, 1, 2):
+    if not isinstance(trajectory, dict) or type(trajectory.get("version")) is not int \
+            or trajectory.get("version") not in (0, 1, 2):  # true is not version 1
         _fail(f"drone {called!r}: trajectory must be an object of version 0, 1 or 2, got "
               f"{trajectory.get('version') if isinstance(trajectory, dict) else trajectory!r:.40}")
     version, controls = trajectory["version"], None
