@@ -57,8 +57,13 @@ __all__ = ["BIDS_PER_EDGE", "EPS_FACTOR", "EPS_FINAL_SHARE", "EPS_START_SHARE", 
 EPS_START_SHARE = 0.01  # ε0 = EPS_START_SHARE · max|C|
 EPS_FINAL_SHARE = 1e-9  # ε_min = EPS_FINAL_SHARE · max|C| (then the KM finish repairs the rest)
 EPS_FACTOR = 8.0  # ε falls by this factor a phase
-#: Bids a phase may take, per edge (plus one per row): 8 times the largest phase measured
-BIDS_PER_EDGE = 4
+#: Bids a phase may take, per edge (plus one per row). 4 (8 times the largest phase of the cold
+#: solves measured) was too few for the warm rounds of Experiment 1's assembly at 16,000
+#: (``bench_keeping.py --cases assembly``): a round of near-tied far slots (99.8 % of the rows
+#: freed, 524,000 edges) went past it in its 6th phase after 0.58 s, and the shortest paths then
+#: took 6.5 s; with 16 the auction finishes in 1.1 s (7.3 M bids in all) and the step takes 3.0-3.3
+#: s instead of 8.6-9.5 s. A phase that needs more is taken to have no perfect matching.
+BIDS_PER_EDGE = 16
 FLOAT_FLOOR = 2.0 ** -40  # ε_min >= this share of the labels' and costs' magnitude
 
 
