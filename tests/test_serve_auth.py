@@ -159,19 +159,26 @@ def test_over_budget_is_ended_and_the_next_request_is_served(pooled):
     assert record["operation"] == "operations/match-points" and record["status"] == 200 and record["points"] == 2
 
 
+def _until(condition, what: str, seconds: float = 30.0):
+    deadline = time.time() + seconds
+    while not condition() and time.time() < deadline:
+        time.sleep(0.01)
+    assert condition(), what
+
+
 def test_a_full_queue_answers_busy_at_once(pooled):
-    root, _, _ = pooled
+    root, pool, _ = pooled
     answers = {}
-    slow = threading.Thread(target=lambda: answers.setdefault("slow", call(root, "operations/match-points", heavy())))
+    body = heavy()  # built first: a client thread building it could send it after the small one
+    slow = threading.Thread(target=lambda: answers.setdefault("slow", call(root, "operations/match-points", body)))
     slow.start()
-    time.sleep(1.0)  # the heavy one runs
+    _until(lambda: pool.running == 1, "the heavy request never ran")
     waiting = threading.Thread(target=lambda: answers.setdefault("waiting", call(root, "operations/match-points",
                                                                                  MATCH)))
     waiting.start()
-    time.sleep(0.3)  # ... and the small one waits: the queue (1) is full
-    begin = time.perf_counter()
+    _until(lambda: pool.full, "the small request never waited")  # the queue (1) is full
     status, headers, answer = call(root, "operations/match-points", MATCH)
-    assert time.perf_counter() - begin < 0.5
+    assert "slow" not in answers and "waiting" not in answers  # at once: while both still ran and waited
     assert status == 500 and answer["detail"].startswith("swarmshape serve is busy") and headers["Retry-After"] == "5"
     assert call(root, "queries/version")[0] == 200  # queries never wait
     slow.join(60)

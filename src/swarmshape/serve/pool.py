@@ -136,6 +136,12 @@ class WorkerPool:
     def waiting(self) -> int:
         return self._jobs.qsize()
 
+    @property
+    def running(self) -> int:
+        """Jobs a worker is computing now."""
+        with self._lock:
+            return self._running
+
     def _full(self) -> bool:
         idle = self._running < self.workers and self._jobs.qsize() < self.workers - self._running
         return not idle and self._jobs.qsize() >= self._open
