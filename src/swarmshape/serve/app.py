@@ -37,8 +37,9 @@ Routes answer both at the root and under ``/api/v1/`` (the public server's prefi
 malformed request gets status 400 and a one-line ``detail``: bodies are limited to
 ``MAX_BODY_BYTES`` (compressed and decompressed; a render's to ``MAX_RENDER_BYTES``, spooled to a
 temporary file as it arrives and read by the worker as a stream, deleted once answered), point
-sets to ``MAX_POINTS`` (counted before anything is validated), coordinates to ``COORDINATE_BOUND_M``; numbers must be JSON numbers and
-a point given twice in one set is refused with both indices. Starlette is the framework (the
+sets to ``MAX_POINTS`` (counted before anything is validated), coordinates to
+``COORDINATE_BOUND_M``; numbers must be JSON numbers and a point given twice in one set is
+refused with both indices. Starlette is the framework (the
 ASGI core FastAPI is built on, kept by Encode; routing and error handling without FastAPI's own 422
 error format, which the plugin would not show) and uvicorn the server. The event loop only reads
 bodies and answers queries: everything else (decompressing, parsing, computing:

@@ -22,8 +22,8 @@ from numba import njit
 
 from swarmshape.shows.bezier import positions_at
 
-__all__ = ["Show", "ShowFormatError", "make_show", "show_from_frames", "join_shows", "sample_tangents", "drone_names", "MIN_STEP_S",
-           "frame_counts", "flatten_frames"]
+__all__ = ["Show", "ShowFormatError", "make_show", "show_from_frames", "join_shows", "sample_tangents", "drone_names",
+           "MIN_STEP_S", "frame_counts", "flatten_frames"]
 
 MIN_STEP_S = 0.0005  # a segment rounds to at least 1 ms (skybrush-server rounds each dt to 3 decimals, 0 refused)
 
@@ -211,7 +211,8 @@ def _tangents(offsets, time_s, position_m, out):
             b = (after - before) / (before * after)
             w = before / (after * (before + after))
             for c in range(3):
-                out[k, c] = a * float(position_m[k - 1, c]) + b * float(position_m[k, c]) + w * float(position_m[k + 1, c])
+                out[k, c] = (a * float(position_m[k - 1, c]) + b * float(position_m[k, c])
+                             + w * float(position_m[k + 1, c]))
 
 
 def sample_tangents(offsets, time_s, position_m) -> np.ndarray:

@@ -150,7 +150,9 @@ def _rows(table, out):
                 at = _digits(value // 1000, out, at)
                 out[at] = 46  # "."
                 fraction = value % 1000
-                out[at + 1], out[at + 2], out[at + 3] = 48 + fraction // 100, 48 + fraction // 10 % 10, 48 + fraction % 10
+                out[at + 1] = 48 + fraction // 100
+                out[at + 2] = 48 + fraction // 10 % 10
+                out[at + 3] = 48 + fraction % 10
                 at += 4
             else:
                 at = _digits(value, out, at)
