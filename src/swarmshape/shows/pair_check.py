@@ -267,10 +267,18 @@ def _grown(table, count):
 
 
 @njit(cache=True)
-def _push_overlap(boxes, i, j, d, pairs, count):
+def _near(boxes, i, j, d):
+    """Whether boxes ``i`` and ``j`` are within ``d`` of each other on every axis."""
     for c in range(3):
         if boxes[i, c] > boxes[j, 3 + c] + d or boxes[j, c] > boxes[i, 3 + c] + d:
-            return count
+            return False
+    return True
+
+
+@njit(cache=True)
+def _push_overlap(boxes, i, j, d, pairs, count):
+    if not _near(boxes, i, j, d):
+        return count
     pairs[count, 0], pairs[count, 1] = min(i, j), max(i, j)
     return count + 1
 
@@ -380,15 +388,8 @@ def _general(offsets, time, pos, control_of, controls, windows, d, floor, tol, g
             box = boxes[g]
             for p in range(pairs.shape[0]):
                 i, j = pairs[p, 0], pairs[p, 1]
-                if box[i, 5] < floor or box[j, 5] < floor:
-                    continue
-                apart = False
-                for c in range(3):
-                    if box[i, c] > box[j, 3 + c] + d or box[j, c] > box[i, 3 + c] + d:
-                        apart = True
-                        break
-                if apart:
-                    continue
+                if box[i, 5] < floor or box[j, 5] < floor or not _near(box, i, j, d):
+                    continue  # not a pair of this window's own grid
                 if single[g, i] and single[g, j]:
                     best, u, low = _piece_pair(cached[g, i], straight[g, i], cached[g, j], straight[g, j], floor, d,
                                                tol, np.inf, stack, spans, rel, points)

@@ -20,8 +20,8 @@ render fits cubic Bézier keypoints within ``max_deviation_m`` (default 5 cm) of
 (:func:`~swarmshape.shows.skyc.fit_samples`, :data:`FIT_BLOCK` drones at a time, so that only the
 samples as sent are held whole), a ``draft`` keeps every sample as a straight keypoint
 (exact, no fitting, larger file). Lights (``sbstudio/model/light_program.py``): ``data`` is
-``[[t, [r, g, b], is_fade], ...]``, kept as light steps (:func:`~swarmshape.shows.render.encode_lights`
-writes them); a light program already in bytecode (a base64 string) is kept as it is.
+``[[t, [r, g, b], is_fade], ...]``, kept as light steps (:mod:`swarmshape.shows.light_steps` writes
+them); a light program already in bytecode (a base64 string) is kept as it is.
 
 :func:`drone_input` reads one drone (what a streamed request does as each drone arrives, so that
 its text is not held); :func:`parse_render_show` the whole show. Everything is validated, with one
@@ -40,6 +40,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from swarmshape.shows.keyframes import Show, ShowFormatError, drone_names, join_shows, make_show
+from swarmshape.shows.light_steps import encode_lights
 from swarmshape.shows.skyc import fit_samples
 from swarmshape.shows.skyc_read import keypoint_trajectory
 
@@ -243,8 +244,6 @@ def parse_render_show(data, *, mode: str = "production", max_deviation_m: float 
                                       max_deviation_m=max_deviation_m)[0] for lo in range(0, len(names), FIT_BLOCK))
     del times, positions
     lights = tuple(e.lights for e in entries)
-    from swarmshape.shows.render import encode_lights
-
     end_s = show.end_s
     programs = tuple(encode_lights(steps, end_s) if isinstance(steps, tuple) else steps for steps in lights)
     show = Show(show.names, show.offsets, show.time_s, show.position_m, show.control_of, show.controls_m,

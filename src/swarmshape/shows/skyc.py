@@ -51,7 +51,7 @@ from swarmshape.shows.keyframes import (MIN_STEP_S, Show, drone_names, flatten_f
 from swarmshape.shows.skybrush import ROLE_COLOURS
 from swarmshape.shows.skyc_text import skyc_bytes
 
-__all__ = ["fit_keypoints", "light_program", "varuint", "write_skyc", "export_skyc", "SkycReport",
+__all__ = ["fit_keypoints", "light_program", "varuint", "TICKS_PER_S", "write_skyc", "export_skyc", "SkycReport",
            "measure_deviation", "fit_samples", "ROUNDING_M", "RUN_SAMPLES"]
 
 ROUNDING_M = math.sqrt(3) * 0.0005  # positions and control points rounded to 1 mm: the curve moves at most this
