@@ -2,7 +2,7 @@
 
 Run:  python benchmarks/bench_serve_render.py [--drones 16000] [--minutes 10] [--fps 4] [--lights 60]
                                               [--output skyc] [--mode production] [--repeats 2]
-                                              [--workers 1] [--folder runs/bench-serve-render]
+                                              [--workers W] [--folder runs/bench-serve-render]
 
 Builds the body the plugin's ``export()`` (``sbstudio/api/studio.py``) posts for a show of
 ``--drones`` drones over ``--minutes`` minutes: every drone's trajectory as version 2 (base64 of
@@ -13,7 +13,8 @@ the sphere-torus morph of ``bench_check_show.py`` (a sphere shell, radius 180 m,
 torus and back every 5 minutes while turning; matched by squared distance, so the drones stay
 apart). The body is kept in ``--folder`` and reused.
 
-Then starts ``swarmshape serve --workers W`` and posts the body ``--repeats`` times to
+Then starts ``swarmshape serve`` (its defaults: a worker per core, the cores shared out as threads;
+``--workers W`` to choose) and posts the body ``--repeats`` times to
 ``operations/render`` with ``output: {format, mode}`` (timed from the first byte sent to the last
 byte of the answer), and reports per request the wall time, the answer's size and its
 ``X-Swarmshape-Show-Check`` verdict; at the end the peak resident memory (VmHWM) of the server
@@ -130,7 +131,7 @@ def main(argv=None):
     parser.add_argument("--output", default="skyc", choices=("skyc", "csv"))
     parser.add_argument("--mode", default="production", choices=("production", "draft"))
     parser.add_argument("--repeats", type=int, default=2)
-    parser.add_argument("--workers", type=int, default=1)
+    parser.add_argument("--workers", type=int, default=None, help="default: the server's (one per core)")
     parser.add_argument("--folder", type=Path, default=Path("runs/bench-serve-render"))
     args = parser.parse_args(argv)
     args.folder.mkdir(parents=True, exist_ok=True)
@@ -141,7 +142,7 @@ def main(argv=None):
     size = cached.stat().st_size
     print(f"render of {args.drones:,} drones x {args.minutes:g} min at {args.fps:g} samples/s, {args.lights} light "
           f"points each: {size / 1e6:,.0f} MB gzip'd body ({cached})")
-    server, root = start_server(["--workers", str(args.workers)])
+    server, root = start_server([] if args.workers is None else ["--workers", str(args.workers)])
     try:
         for repeat in range(args.repeats):
             with open(cached, "rb") as body:
