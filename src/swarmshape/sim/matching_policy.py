@@ -62,7 +62,7 @@ class MatchingPolicy:
         self.previous: Assignment | None = None  # for warm starts
         self.slot_of = np.full(n_drones, -1, dtype=np.int64)
         self.key = None
-        self.changes: list[tuple[float, int, int, int]] = []
+        self.changes: list[np.ndarray] = []  # (k, 4) blocks of (t_s, drone, old_slot, new_slot), one per change
         self.solve_seconds: list[float] = []
 
     def update(self, t, key, followers: np.ndarray, positions, targets) -> np.ndarray:
@@ -112,11 +112,14 @@ class MatchingPolicy:
         if self.key is not None:
             old = self.slot_of[followers]
             moved = np.nonzero((new != old) & (old >= 0))[0]
-            self.changes.extend((t, int(followers[i]), int(old[i]), int(new[i])) for i in moved)
+            if moved.size:
+                drones = np.asarray(followers)[moved]
+                self.changes.append(np.column_stack([np.full(moved.size, float(t)), drones, old[moved], new[moved]])
+                                    .astype(float))
         self.slot_of = np.full(self.slot_of.size, -1, dtype=np.int64)
         self.slot_of[followers] = new
         self.key = key
 
     def changes_array(self) -> np.ndarray:
-        return np.array(self.changes, dtype=float).reshape(-1, 4)
+        return np.concatenate(self.changes) if self.changes else np.zeros((0, 4))
 
