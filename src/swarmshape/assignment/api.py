@@ -109,8 +109,8 @@ def _solver_cost(positions, slots, objective, transform, forbidden):
     elif objective is Objective.SUM_SQUARED and positions.shape[0] == slots.shape[0]:
         p_c, s_c, row, col = centred_terms(positions, slots)
         solver, shifts = -2.0 * (p_c @ s_c.T), (row, col)
-    else:
-        solver = base.copy()
+    else:  # the solvers only read it: a copy only where forbidden pairs are written in
+        solver = base.copy() if forbidden is not None else base
     if forbidden is not None:
         solver[forbidden] = np.inf
     return np.ascontiguousarray(solver), base, distances, shifts

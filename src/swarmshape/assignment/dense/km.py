@@ -56,7 +56,7 @@ from ``__pycache__`` instead of compiling again).
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 from swarmshape.assignment.dense.augment import augment_path, reduction_step
 from swarmshape.assignment.limits import SolverLimitError
@@ -260,29 +260,47 @@ def _row_labels(cost, v, col_of_row):
     return u
 
 
+@njit(cache=True, parallel=True)
+def _row_least_reduced(cost, v):
+    """Each row's least reduced cost ``min_j (C_ij - v_j)`` (rows on the worker threads), and
+    whether every entry of ``cost`` is finite (read in the same pass: ``c * 0`` is NaN for
+    ``±inf`` and NaN, 0 otherwise)."""
+    n, m = cost.shape
+    best = np.empty(n)
+    finite = np.empty(n, dtype=np.bool_)
+    for i in prange(n):
+        least = np.inf
+        zero = 0.0
+        for j in range(m):
+            c = cost[i, j]
+            reduced = c - v[j]
+            if reduced < least:
+                least = reduced
+            zero += c * 0.0
+        best[i] = least
+        finite[i] = zero == 0.0
+    return best, finite
+
+
 @njit(cache=True)
-def _release_loose_pairs(cost, v, col_of_row, row_of_col, rtol):
+def _release_loose_pairs(cost, v, col_of_row, row_of_col, rtol, best):
     """Warm start repair: free every row whose matched edge is no longer tight.
 
-    A matched row ``i`` stays only if ``C[i, col] - v[col] == min_j (C_ij - v_j)`` (to a relative
-    tolerance), i.e. its label ``u_i`` can be set so the pair lies in the equality subgraph while
-    all labels stay feasible. Returns the free rows and their count.
+    A matched row ``i`` stays only if ``C[i, col] - v[col] == min_j (C_ij - v_j)`` (``best[i]``,
+    from :func:`_row_least_reduced`; to a relative tolerance), i.e. its label ``u_i`` can be set so
+    the pair lies in the equality subgraph while all labels stay feasible. Returns the free rows
+    and their count.
     """
-    n, m = cost.shape
+    n = cost.shape[0]
     free_rows = np.empty(n, dtype=np.int64)
     n_free = 0
     for i in range(n):
         j_matched = col_of_row[i]
-        best = np.inf
-        for j in range(m):
-            reduced = cost[i, j] - v[j]
-            if reduced < best:
-                best = reduced
         keep = False
         if j_matched >= 0:
             matched = cost[i, j_matched] - v[j_matched]
             # a pair that became forbidden (+inf) is never kept: inf - best <= inf would keep it
-            keep = matched < np.inf and matched - best <= rtol * (abs(best) + abs(matched) + 1.0)
+            keep = matched < np.inf and matched - best[i] <= rtol * (abs(best[i]) + abs(matched) + 1.0)
         if not keep:
             if j_matched >= 0:
                 row_of_col[j_matched] = _UNASSIGNED
@@ -366,9 +384,10 @@ def solve_warm(cost: np.ndarray, col_of_row: np.ndarray, col_labels: np.ndarray,
     row_of_col = np.full(m, _UNASSIGNED, dtype=np.int64)
     matched = col_of_row >= 0
     row_of_col[col_of_row[matched]] = np.nonzero(matched)[0]
-    free_rows, n_free = _release_loose_pairs(cost, v, col_of_row, row_of_col, rtol)
+    best, finite = _row_least_reduced(cost, v)
+    free_rows, n_free = _release_loose_pairs(cost, v, col_of_row, row_of_col, rtol, best)
     n_reaugmented = int(n_free)
-    if n_free > 0 and n > 1 and bool(np.isfinite(cost).all()):
+    if n_free > 0 and n > 1 and bool(finite.all()):
         n_free = _augmenting_row_reduction(cost, v, col_of_row, row_of_col, free_rows, n_free)
     if not _augment_all(cost, v, col_of_row, row_of_col, free_rows, n_free):
         raise InfeasibleError("cost matrix is infeasible")
