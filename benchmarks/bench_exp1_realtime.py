@@ -22,6 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
+from swarmshape.assignment import api
 from swarmshape.model import resolve_scenario
 from swarmshape.sim.loop import simulate
 
@@ -110,11 +111,15 @@ def main(argv=None):
     parser.add_argument("--seconds", type=float, default=30.0)
     parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                         help="another scenario override, e.g. assignment.objective='sum_squared'")
+    parser.add_argument("--sparse-warm-from", type=int, default=api.SPARSE_WARM_DISTANCE_MIN, metavar="N",
+                        help="warm solves on distances go sparse from N drones (to measure that threshold; "
+                             f"default {api.SPARSE_WARM_DISTANCE_MIN:,})")
     parser.add_argument("--json", type=Path, help="write the figures (and every solve's time) here")
     parser.add_argument("--figure", type=Path, help="plot each solve's time against the simulated time here")
     args = parser.parse_args(argv)
     if args.drones < 2 or not args.seconds > 0:
         parser.error("--drones must be at least 2 and --seconds positive")
+    api.SPARSE_WARM_DISTANCE_MIN = args.sparse_warm_from
     # load the compiled code, the sparse solver's too (from 1,000 drones; warm on distances from 3,000)
     simulate(resolve_scenario("exp1", ["swarm.n_drones=3200", "duration_s=0.1"]))
     figures = measure(args.drones, args.seconds, args.overrides)

@@ -366,3 +366,41 @@ def test_validate_points_is_exported_by_the_package_and_names_the_bad_point():
     assert validate_points([[1, 2, 3]], "slots", "slot").dtype == np.float64
     with pytest.raises(ValueError, match=r"^positions: drone 1 has a non-finite coordinate"):
         validate_points([[0.0, 0, 0], [np.nan, 0, 0]], "positions", "drone")
+
+
+@pytest.mark.parametrize("parallel", [False, True])
+def test_cost_matrices_are_the_same_bits_on_one_thread_and_on_many(monkeypatch, parallel):
+    from swarmshape.assignment import costs
+    monkeypatch.setattr(costs, "PARALLEL_MIN_PAIRS", 0 if parallel else 1 << 60)
+    rng = np.random.default_rng(5)
+    positions, slots = rng.normal(0, 300, (37, 3)), rng.normal(0, 3000, (41, 3))
+    positions[3] = slots[7]  # coincident: exactly 0
+    d = slots[None, :, :] - positions[:, None, :]
+    squared = d[..., 0] * d[..., 0] + d[..., 1] * d[..., 1] + d[..., 2] * d[..., 2]
+    assert np.array_equal(cost_matrix(positions, slots, "sum_squared"), squared)
+    assert np.array_equal(cost_matrix(positions, slots, "sum"), np.sqrt(squared))
+    assert cost_matrix(positions, slots, "sum")[3, 7] == 0.0
+    assert cost_matrix(np.zeros((0, 3)), slots).shape == (0, 41)
+
+
+@pytest.mark.parametrize("parallel", [False, True])
+@pytest.mark.parametrize("forbidden_share", [0.0, 0.15])
+def test_warm_repair_on_one_thread_and_on_many_is_exact(monkeypatch, parallel, forbidden_share):
+    from swarmshape.assignment.dense import km
+    monkeypatch.setattr(km, "PARALLEL_MIN_ENTRIES", 0 if parallel else 1 << 60)
+    rng = np.random.default_rng(11)
+    n = 70
+    cost = rng.random((n, n))
+    col_of_row, _, v = km.solve_cold(cost)
+    moved = cost + rng.uniform(0.0, 0.05, (n, n))
+    if forbidden_share:
+        moved[rng.random((n, n)) < forbidden_share] = np.inf
+        moved[0, col_of_row[0]] = np.inf  # a held pair that became forbidden must be released
+    match, u, v, reaugmented = km.solve_warm(moved, col_of_row, v)
+    rows, cols = scipy_lsa(moved)
+    assert moved[np.arange(n), match].sum() == pytest.approx(moved[rows, cols].sum(), rel=1e-12)
+    assert np.unique(match).size == n and 0 < reaugmented < n
+    finite = np.isfinite(moved)
+    reduced = moved - u[:, None] - v[None, :]
+    assert reduced[finite].min() >= -1e-12  # dual feasible over every allowed pair
+    assert np.abs(reduced[np.arange(n), match]).max() <= 1e-12  # tight on the matching

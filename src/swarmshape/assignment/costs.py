@@ -88,24 +88,43 @@ def squared_distance_matrix(positions: np.ndarray, slots: np.ndarray) -> np.ndar
                            np.ascontiguousarray(slots, dtype=np.float64), False)
 
 
-@njit(cache=True, parallel=True)
+#: From this many pairs the matrices are filled on the worker threads (below it waking them costs more)
+PARALLEL_MIN_PAIRS = 1 << 18
+
+
 def _pair_distances(positions, slots, root):
     """``|s_j - p_i|²``, or with ``root`` its square root (the same bits as ``np.sqrt`` of it), in
     one pass: no second (N, M) array (2,000 × 2,000: 20.5 ms as squares then ``np.sqrt``, 3.6 ms)."""
-    n, m = positions.shape[0], slots.shape[0]
-    out = np.empty((n, m))
-    for i in prange(n):
-        px, py, pz = positions[i, 0], positions[i, 1], positions[i, 2]
-        row = out[i]
-        if root:
-            for j in range(m):
-                dx, dy, dz = slots[j, 0] - px, slots[j, 1] - py, slots[j, 2] - pz
-                row[j] = np.sqrt(dx * dx + dy * dy + dz * dz)
-        else:
-            for j in range(m):
-                dx, dy, dz = slots[j, 0] - px, slots[j, 1] - py, slots[j, 2] - pz
-                row[j] = dx * dx + dy * dy + dz * dz
+    out = np.empty((positions.shape[0], slots.shape[0]))
+    fill = _fill_parallel if out.size >= PARALLEL_MIN_PAIRS else _fill_serial
+    fill(positions, slots, root, out)
     return out
+
+
+@njit(cache=True, inline="always")
+def _fill_row(positions, slots, root, out, i):
+    px, py, pz = positions[i, 0], positions[i, 1], positions[i, 2]
+    row = out[i]
+    if root:
+        for j in range(slots.shape[0]):
+            dx, dy, dz = slots[j, 0] - px, slots[j, 1] - py, slots[j, 2] - pz
+            row[j] = np.sqrt(dx * dx + dy * dy + dz * dz)
+    else:
+        for j in range(slots.shape[0]):
+            dx, dy, dz = slots[j, 0] - px, slots[j, 1] - py, slots[j, 2] - pz
+            row[j] = dx * dx + dy * dy + dz * dz
+
+
+@njit(cache=True, parallel=True)
+def _fill_parallel(positions, slots, root, out):
+    for i in prange(positions.shape[0]):
+        _fill_row(positions, slots, root, out, i)
+
+
+@njit(cache=True)
+def _fill_serial(positions, slots, root, out):
+    for i in range(positions.shape[0]):
+        _fill_row(positions, slots, root, out, i)
 
 
 def cost_matrix(positions: np.ndarray, slots: np.ndarray, objective: Objective | str = Objective.SUM) -> np.ndarray:

@@ -260,26 +260,47 @@ def _row_labels(cost, v, col_of_row):
     return u
 
 
-@njit(cache=True, parallel=True)
+#: From this many entries the warm repair's pass over the matrix runs on the worker threads
+#: (below it waking them costs more than the pass: a 120 × 120 warm solve took 2× longer)
+PARALLEL_MIN_ENTRIES = 1 << 18
+
+
+@njit(cache=True, inline="always")
+def _least_reduced_of_row(cost, v, i, best, finite):
+    """``best[i] = min_j (C_ij - v_j)``; ``finite[i]``: every entry of row ``i`` is finite (read in
+    the same pass: ``c * 0`` is NaN for ``±inf`` and NaN, 0 otherwise)."""
+    least = np.inf
+    zero = 0.0
+    for j in range(cost.shape[1]):
+        c = cost[i, j]
+        reduced = c - v[j]
+        if reduced < least:
+            least = reduced
+        zero += c * 0.0
+    best[i] = least
+    finite[i] = zero == 0.0
+
+
 def _row_least_reduced(cost, v):
-    """Each row's least reduced cost ``min_j (C_ij - v_j)`` (rows on the worker threads), and
-    whether every entry of ``cost`` is finite (read in the same pass: ``c * 0`` is NaN for
-    ``±inf`` and NaN, 0 otherwise)."""
-    n, m = cost.shape
-    best = np.empty(n)
-    finite = np.empty(n, dtype=np.bool_)
-    for i in prange(n):
-        least = np.inf
-        zero = 0.0
-        for j in range(m):
-            c = cost[i, j]
-            reduced = c - v[j]
-            if reduced < least:
-                least = reduced
-            zero += c * 0.0
-        best[i] = least
-        finite[i] = zero == 0.0
+    """Each row's least reduced cost ``min_j (C_ij - v_j)`` and whether the row is all finite
+    (:func:`_least_reduced_of_row`), on the worker threads from ``PARALLEL_MIN_ENTRIES`` entries."""
+    best = np.empty(cost.shape[0])
+    finite = np.empty(cost.shape[0], dtype=np.bool_)
+    rows = _least_reduced_parallel if cost.size >= PARALLEL_MIN_ENTRIES else _least_reduced_serial
+    rows(cost, v, best, finite)
     return best, finite
+
+
+@njit(cache=True, parallel=True)
+def _least_reduced_parallel(cost, v, best, finite):
+    for i in prange(cost.shape[0]):
+        _least_reduced_of_row(cost, v, i, best, finite)
+
+
+@njit(cache=True)
+def _least_reduced_serial(cost, v, best, finite):
+    for i in range(cost.shape[0]):
+        _least_reduced_of_row(cost, v, i, best, finite)
 
 
 @njit(cache=True)
