@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import tempfile
 from pathlib import Path
 
@@ -27,16 +28,22 @@ from swarmshape.model import resolve_scenario
 from swarmshape.sim.loop import simulate
 
 
-def measure(drones: int, seconds: float, overrides=()) -> dict:
-    """One run of Experiment 1 with ``drones`` drones for ``seconds`` simulated; its figures as a dict."""
-    scenario = resolve_scenario("exp1", [f"swarm.n_drones={drones}", f"duration_s={seconds}", *overrides])
+def scenario_for(drones: int, seconds: float, overrides=()):
+    """Experiment 1 with ``drones`` drones for ``seconds`` simulated (``overrides`` applied after them)."""
+    return resolve_scenario("exp1", [f"swarm.n_drones={drones}", f"duration_s={seconds}", *overrides])
+
+
+def measure(scenario) -> dict:
+    """One run of ``scenario``; its figures as a dict."""
+    drones, seconds = scenario.swarm.n_drones, scenario.duration_s
     with tempfile.TemporaryDirectory(prefix="swarmshape-exp1-") as folder:
         result = simulate(scenario, recording_path=Path(folder) / "trajectories.h5")
         solves = np.asarray(result.assignment_solve_s, float)
         changes = np.asarray(result.slot_changes)
     period = scenario.control_period_s
     steps = np.round(changes[:, 0] / period).astype(np.int64) if changes.size else np.zeros(0, np.int64)
-    per_step = np.bincount(steps)[1:] if steps.size else np.zeros(0, np.int64)  # step 0 is the first matching
+    # changes per warm solve (control steps 1 .. solves - 1; step 0 is the first matching), zeros included
+    per_step = np.bincount(steps, minlength=solves.size)[1:solves.size]
     warm = solves[1:]
     return {
         "drones": drones, "simulated_s": seconds, "wall_s": result.wall_time_s,
@@ -117,12 +124,20 @@ def main(argv=None):
     parser.add_argument("--json", type=Path, help="write the figures (and every solve's time) here")
     parser.add_argument("--figure", type=Path, help="plot each solve's time against the simulated time here")
     args = parser.parse_args(argv)
-    if args.drones < 2 or not args.seconds > 0:
-        parser.error("--drones must be at least 2 and --seconds positive")
+    if args.drones < 2 or not 0 < args.seconds < math.inf:
+        parser.error("--drones must be at least 2 and --seconds positive and finite")
+    if args.json and not args.json.parent.is_dir():
+        parser.error(f"--json: no folder {args.json.parent}")
+    if args.figure and not args.figure.parent.is_dir():
+        parser.error(f"--figure: no folder {args.figure.parent}")
+    try:
+        scenario = scenario_for(args.drones, args.seconds, args.overrides)
+    except ValueError as error:  # ScenarioError: a bad --set, one line
+        parser.error(str(error).splitlines()[0])
     api.SPARSE_WARM_DISTANCE_MIN = args.sparse_warm_from
     # load the compiled code, the sparse solver's too (from 1,000 drones; warm on distances from 3,000)
     simulate(resolve_scenario("exp1", ["swarm.n_drones=3200", "duration_s=0.1"]))
-    figures = measure(args.drones, args.seconds, args.overrides)
+    figures = measure(scenario)
     print(report(figures), flush=True)
     if args.json:
         args.json.write_text(json.dumps(figures, indent=1))

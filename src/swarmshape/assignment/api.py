@@ -182,6 +182,16 @@ def assign(positions, slots, *, objective: Objective | str = Objective.SUM,
         A bad shape, a non-finite coordinate (naming the drone or slot), a bad option, an
         ``initial_matching`` that is not a matching (or given with ``warm_start``), or no
         assignment that respects ``forbidden``.
+
+    Notes
+    -----
+    From 2^18 drone-slot pairs (512 × 512) the solve runs compiled loops on numba's worker
+    threads. Calls from several Python threads at once need a thread-safe numba threading layer
+    (``omp`` or ``tbb``, chosen by default where installed); under ``workqueue`` numba aborts the
+    process on concurrent use (the sparse path's scans always ran there). The project's own
+    parallel callers use processes: a sweep's own cluster one thread per worker process, the
+    server's worker pool one process per request (start external ``dask worker`` processes with
+    ``--nthreads 1`` where only ``workqueue`` is available).
     """
     positions = validate_points(positions, "positions", "drone")
     slots = validate_points(slots, "slots", "slot")
