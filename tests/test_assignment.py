@@ -132,6 +132,18 @@ def test_bad_input_same_exception_type_as_scipy(matrix, maximize, error, message
         scipy_lsa(matrix, maximize=maximize)
 
 
+@pytest.mark.parametrize("matrix,maximize,message", [
+    (np.array([[-1.0, -0.2], [0.8, -0.1]]) * 1e308, False, r"-1e\+308 at \(0, 0\); finite entries must be within"),
+    ([[1, 2], [3, -2e307]], True, r"-2e\+307 at \(1, 1\)"),
+])
+def test_costs_that_could_overflow_the_labels_are_refused(matrix, maximize, message):
+    # (scipy accepts these; our labels overflowed and the first gave the wrong matching, [1, 0])
+    with pytest.raises(ValueError, match=message):
+        linear_sum_assignment(matrix, maximize=maximize)
+    rows, cols = linear_sum_assignment(np.array([[-1.0, -0.2], [0.8, -0.1]]) * 1e306)
+    assert cols.tolist() == [0, 1]
+
+
 @settings(max_examples=150, deadline=None)
 @given(hnp.arrays(np.float64, hnp.array_shapes(min_dims=2, max_dims=2, min_side=1, max_side=6),
                   elements=st.floats(-1e6, 1e6, allow_nan=False)))
@@ -256,6 +268,8 @@ def test_warm_start_equals_cold_on_moving_swarm(n, m, objective):
     (dict(positions=np.zeros((0, 3)), slots=np.zeros((3, 3))), "positions: is empty"),
     (dict(positions=[[0, 0, 0], [0, np.nan, 0]], slots=np.zeros((2, 3))), "positions: drone 1"),
     (dict(positions=np.zeros((2, 3)), slots=[[0, 0, np.inf], [0, 0, 0]]), "slots: slot 0"),
+    (dict(positions=[[0, 0, 0], [1e200, 0, 0]], slots=np.zeros((2, 3))), r"positions: drone 1 has a coordinate beyond"),
+    (dict(positions=np.zeros((2, 3)), slots=[[0, 0, 0], [0, -2e12, 0]]), r"slots: slot 1 has a coordinate beyond"),
     (dict(positions=np.zeros((2, 3)), slots=np.zeros((2, 3)), objective="fastest"), "objective: unknown"),
     (dict(positions=np.zeros((2, 3)), slots=np.zeros((2, 3)), transform="magic"), "transform: unknown"),
     (dict(positions=np.zeros((2, 3)), slots=np.zeros((2, 3)), objective="bottleneck", transform="paper"),

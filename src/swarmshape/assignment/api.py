@@ -82,8 +82,14 @@ class Assignment:
         return drone
 
 
+#: Largest |coordinate| accepted (m, ~7 astronomical units): squared distances of such points stay
+#: far below float64 overflow (coordinates of 1e200 m gave an infinite cost or a false "forbidden")
+MAX_COORDINATE_M = 1e12
+
+
 def validate_points(points, name: str, what: str) -> np.ndarray:
-    """Return ``points`` as a finite ``(K, 3)`` float64 array or raise a one-line ``ValueError``."""
+    """Return ``points`` as a finite ``(K, 3)`` float64 array within ``±MAX_COORDINATE_M`` or
+    raise a one-line ``ValueError``."""
     array = np.asarray(points)
     if array.dtype.kind not in "biuf":
         raise ValueError(f"{name}: expected numbers, got dtype {array.dtype}")
@@ -96,6 +102,11 @@ def validate_points(points, name: str, what: str) -> np.ndarray:
     if not finite.all():
         k = int(np.argmin(finite))
         raise ValueError(f"{name}: {what} {k} has a non-finite coordinate {array[k].tolist()}")
+    far = (np.abs(array) > MAX_COORDINATE_M).any(axis=1)
+    if far.any():
+        k = int(np.argmax(far))
+        raise ValueError(f"{name}: {what} {k} has a coordinate beyond ±{MAX_COORDINATE_M:g} m {array[k].tolist()} "
+                         "(squared distances would overflow or lose every digit)")
     return array
 
 

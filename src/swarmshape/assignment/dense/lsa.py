@@ -9,12 +9,18 @@ from swarmshape.assignment.dense import km
 __all__ = ["linear_sum_assignment", "as_cost_matrix", "solve_oriented"]
 
 
+#: Largest finite |cost| accepted: the labels and reduced costs ``C - u - v`` stay far from
+#: float64 overflow (1.8e308; a 2 × 2 matrix at 1e308 gave a wrong matching before this check)
+MAX_ABS_COST = 1e307
+
+
 def as_cost_matrix(cost_matrix, *, maximize: bool = False, name: str = "cost matrix") -> np.ndarray:
     """Validate ``cost_matrix`` and return it as a C-contiguous float64 matrix to *minimise*.
 
     Accepts bool, integer and float input. ``+inf`` marks a forbidden pair (``-inf`` when
-    maximising). Raises ``ValueError`` naming the first bad entry for NaN or the wrong infinity,
-    ``ValueError`` for a non-2-D array and ``TypeError`` for non-numeric data (as scipy does).
+    maximising). Raises ``ValueError`` naming the first bad entry for NaN, the wrong infinity or
+    a finite entry beyond ``±MAX_ABS_COST``, ``ValueError`` for a non-2-D array and
+    ``TypeError`` for non-numeric data (as scipy does).
     """
     array = np.asarray(cost_matrix)
     if array.ndim != 2:
@@ -30,6 +36,11 @@ def as_cost_matrix(cost_matrix, *, maximize: bool = False, name: str = "cost mat
         kind = "NaN" if np.isnan(cost[i, j]) else ("+inf" if maximize else "-inf")
         raise ValueError(f"{name} contains {kind} at ({i}, {j}); only finite values and "
                          f"{'-inf' if maximize else '+inf'} (forbidden pair) are allowed")
+    huge = np.isfinite(cost) & (np.abs(cost) > MAX_ABS_COST)
+    if huge.any():
+        i, j = (int(k) for k in np.argwhere(huge)[0])
+        raise ValueError(f"{name} has {float(array[i, j]):g} at ({i}, {j}); finite entries must be within "
+                         f"±{MAX_ABS_COST:g} (beyond it the solver's labels and reduced costs can overflow)")
     return cost
 
 
