@@ -41,7 +41,7 @@ def measure(scenario) -> dict:
         solves = np.asarray(result.assignment_solve_s, float)
         changes = np.asarray(result.slot_changes)
     period = scenario.control_period_s
-    steps = np.round(changes[:, 0] / period).astype(np.int64) if changes.size else np.zeros(0, np.int64)
+    steps = np.round(changes[:, 0] / period).astype(np.int64)  # (0, 4) when nothing changed
     # changes per warm solve (control steps 1 .. solves - 1; step 0 is the first matching), zeros included
     per_step = np.bincount(steps, minlength=solves.size)[1:solves.size]
     warm = solves[1:]
