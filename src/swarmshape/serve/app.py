@@ -105,10 +105,32 @@ class _Guard:
             return await self.app(scope, receive, send)
         begin = time.perf_counter()
         status = [0]
+        logged = [False]
+
+        def write_log():
+            # Once per request, before the answer's last body message goes out: a client that has the whole
+            # answer can read its line (the line was written in a `finally` after the body; a test reading the
+            # log as soon as the answer arrived found the previous request's line about half the time).
+            if self.log is None or logged[0]:
+                return
+            logged[0] = True
+            client = scope.get("client") or ("-", 0)
+            record = {"time": time.strftime("%Y-%m-%dT%H:%M:%S", time.gmtime()) + "Z",
+                      "client": f"{client[0]}:{client[1]}", "method": scope.get("method", "-"),
+                      "operation": scope.get("path", "").removeprefix("/api/v1").lstrip("/") or "/",
+                      "points": scope.get("state", {}).get("points", 0), "status": status[0] or 500,
+                      "seconds": round(time.perf_counter() - begin, 4)}
+            try:
+                self.log.write(request_log_line(record, self.log_json) + "\n")
+                self.log.flush()
+            except (OSError, ValueError):
+                pass
 
         async def sending(message):
             if message["type"] == "http.response.start":
                 status[0] = message["status"]
+            elif message["type"] == "http.response.body" and not message.get("more_body", False):
+                write_log()
             await send(message)
 
         try:
@@ -124,22 +146,11 @@ class _Guard:
                     await sending({"type": "http.response.start", "status": 403,
                                    "headers": [(b"content-type", b"application/json"),
                                                (b"content-length", str(len(body)).encode())]})
-                    await send({"type": "http.response.body", "body": body})
+                    await sending({"type": "http.response.body", "body": body})
                     return
             await self.app(scope, receive, sending)
         finally:
-            if self.log is not None:
-                client = scope.get("client") or ("-", 0)
-                record = {"time": time.strftime("%Y-%m-%dT%H:%M:%S", time.gmtime()) + "Z",
-                          "client": f"{client[0]}:{client[1]}", "method": scope.get("method", "-"),
-                          "operation": scope.get("path", "").removeprefix("/api/v1").lstrip("/") or "/",
-                          "points": scope.get("state", {}).get("points", 0), "status": status[0] or 500,
-                          "seconds": round(time.perf_counter() - begin, 4)}
-                try:
-                    self.log.write(request_log_line(record, self.log_json) + "\n")
-                    self.log.flush()
-                except (OSError, ValueError):
-                    pass
+            write_log()  # an answer that never completed (the client left, the app raised) is logged here
 
 
 def create_app(*, keys=None, pool=None, log=None, log_json: bool = False):
