@@ -84,7 +84,8 @@ def test_experiment_3_states_its_ground_and_its_lost_drones_rest_on_it(tmp_path,
     scenario = load_scenario(ROOT / "scenarios" / "exp3-drone-loss.toml")
     assert scenario.world.ground_z_m == 0.0
     out = tmp_path / "exp3"
-    main(["run", str(ROOT / "scenarios" / "exp3-drone-loss.toml"), "--out", str(out), "--quiet", "--no-figures"])
+    main(["run", str(ROOT / "scenarios" / "exp3-drone-loss.toml"), "--out", str(out), "--quiet", "--no-figures",
+          "--set", "safety.filter=none"])  # the monitor of falling drones, with nothing keeping flyers away
     table = capsys.readouterr().out  # the run's own table says what the check says (it showed only "pairs 0")
     assert re.search(r"lost drones closer than 5 m to flying ones +2 pairs \(closest 1\.0\d m\)", table)
     assert re.search(r"safety +FAIL: separation_falling", table)

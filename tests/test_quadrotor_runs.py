@@ -6,7 +6,7 @@ import pytest
 from swarmshape.cli import main
 from swarmshape.model import ScenarioError, resolve_scenario
 from swarmshape.sim import simulate
-from swarmshape.sim.setup import quadrotor_inner_step
+from swarmshape.sim.setup import leader_accel_limit, quadrotor_inner_step
 
 QUAD = ["dynamics.model=quadrotor"]
 SHOW = ["swarm.n_drones=60", "formations.grid.columns=8", "duration_s=12.0", "formations.sphere.radius_m=12.0",
@@ -87,5 +87,5 @@ def test_the_plans_leader_flies_its_plans_acceleration_in_a_quadrotor_run():
     scenario = resolve_scenario("exp1", QUAD + ["duration_s=1.5", "swarm.n_drones=12"])
     result = simulate(scenario)
     leader = np.linalg.norm(result.accel_achieved[:, 0], axis=1)
-    assert leader.max() <= scenario.leader.max_accel_mps2 * (1 + 1e-9)
+    assert leader.max() <= leader_accel_limit(scenario) * (1 + 1e-9)
     assert result.summary()["safety"]["checks"]["acceleration"]

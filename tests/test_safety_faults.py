@@ -21,7 +21,7 @@ from swarmshape.safety.capt import leader_clearance, plan_safe_transition
 
 # Experiment 1's geometry with the paper's vehicle (a_max = 10 g, no thrust cone): these tests are about
 # the fault and transition logic; what the cone changes is tested in test_thrust_cone.py
-PAPER_VEHICLE = ["dynamics.thrust_cone=false"]
+PAPER_VEHICLE = ["dynamics.thrust_cone=false", "safety.filter=none"]  # the paper: no filter either
 SHORT = ["swarm.n_drones=25", "duration_s=30.0", "swarm.initial_spread_m=60.0"] + PAPER_VEHICLE
 
 

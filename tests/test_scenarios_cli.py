@@ -44,7 +44,7 @@ def test_same_seed_identical_summary_and_trajectories(tmp_path):
     a = json.loads((tmp_path / "a" / "summary.json").read_text())
     b = json.loads((tmp_path / "b" / "summary.json").read_text())
     for summary in (a, b):
-        summary.pop("wall_time_s"), summary.pop("assignment_solve_ms")
+        summary.pop("wall_time_s"), summary.pop("assignment_solve_ms"), summary.pop("safety_filter_ms", None)
     assert a == b
     assert (tmp_path / "a" / "trajectories.csv").read_bytes() == (tmp_path / "b" / "trajectories.csv").read_bytes()
     c = tmp_path / "c"
@@ -71,7 +71,7 @@ def test_cli_end_to_end_writes_contract_with_the_librarys_numbers(tmp_path):
     # the same scenario through the library: every figure agrees to the last digit
     library = simulate(resolve_scenario("exp1", SHORT))
     expected = json.loads(to_json(library.summary()))
-    for timing in ("wall_time_s", "assignment_solve_ms"):
+    for timing in ("wall_time_s", "assignment_solve_ms", "safety_filter_ms"):
         summary.pop(timing), expected.pop(timing)
     assert summary == expected
     saved = np.load(out / "trajectories.npz")

@@ -87,7 +87,7 @@ def test_stream_recording_matches_memory_and_keeps_units(tmp_path):
     assert streamed.recording == str(path)
     a, b = memory.summary(), streamed.summary()
     for summary in (a, b):
-        summary.pop("wall_time_s"), summary.pop("assignment_solve_ms")
+        summary.pop("wall_time_s"), summary.pop("assignment_solve_ms"), summary.pop("safety_filter_ms", None)
     assert b.pop("max_thrust_n") == pytest.approx(a.pop("max_thrust_n"), rel=1e-6)  # read from float32 thrust
     assert a == b  # every other figure is independent of where the histories went
     stored = open_recording(path)

@@ -25,7 +25,7 @@ def _comparable(row):
     row = {k: ("nan" if isinstance(v, float) and v != v else v) for k, v in row.items() if k not in TIMINGS}
     summary = json.loads(row.pop("summary_json")) if row.get("summary_json") else None
     if summary is not None:
-        summary.pop("wall_time_s"), summary.pop("assignment_solve_ms")
+        summary.pop("wall_time_s"), summary.pop("assignment_solve_ms"), summary.pop("safety_filter_ms", None)
     return row, summary
 
 
@@ -91,7 +91,7 @@ def test_local_cluster_rows_equal_serial_runs_and_swarmshape_run_and_resume(tmp_
     summary = simulate(resolve_scenario("exp1", spec.all_overrides())).summary()
     from swarmshape.io import to_json
     expected = json.loads(to_json(summary))
-    expected.pop("wall_time_s"), expected.pop("assignment_solve_ms")
+    expected.pop("wall_time_s"), expected.pop("assignment_solve_ms"), expected.pop("safety_filter_ms", None)
     assert _comparable(a[spec.run_id])[1] == expected
     assert a[spec.run_id]["param.control.law"] == "braking" and a[spec.run_id]["seed"] == 1
     # resume: only the missing rows run again, nothing is duplicated

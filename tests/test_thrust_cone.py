@@ -89,7 +89,10 @@ def test_an_unflyable_vehicle_is_a_one_line_error(override, field, capsys):
 def test_an_a_max_beyond_the_cone_is_said_once(tmp_path, capsys):
     assert len(vehicle_notes(resolve_scenario("exp1"))) == 2  # a_max and the leader's 10 m/s²
     assert vehicle_notes(resolve_scenario("exp1", ["dynamics.thrust_cone=false"])) == []
-    assert vehicle_notes(resolve_scenario("exp1", ["vehicle.max_accel_mps2=5", "leader.max_accel_mps2=5"])) == []
+    assert vehicle_notes(resolve_scenario("exp1", ["vehicle.max_accel_mps2=5", "leader.max_accel_mps2=5",
+                                                   "safety.filter=none"])) == []
+    fast = vehicle_notes(resolve_scenario("exp1", ["vehicle.max_accel_mps2=5", "leader.max_accel_mps2=5"]))
+    assert len(fast) == 1 and "not below the followers' braking authority a_b = 4.90 m/s²" in fast[0]
     assert vehicle_notes(resolve_scenario("show16k")) == []
     drag = vehicle_notes(resolve_scenario("exp2", ["dynamics.model=quadrotor"]))
     assert len(drag) == 3 and "about 33 m/s" in drag[2] and "200 m/s" in drag[2]  # g tan 45° / 0.3
@@ -110,7 +113,7 @@ def test_an_a_max_beyond_the_cone_is_said_once(tmp_path, capsys):
 def test_matching_predicted_positions_ends_the_exact_ties_of_lines_along_the_heading():
     """Experiment 2 with the cone: the paper's Step 1 (positions now vs slots one look-ahead ahead) ties
     exactly on the lines and keeps swapping settled drones; predicted positions settle."""
-    overrides = ["duration_s=100.0"]  # all 120 drones
+    overrides = ["duration_s=100.0", "safety.filter=none"]  # all 120 drones; direct flight, nothing between
     paper = simulate(resolve_scenario("exp2", overrides)).summary()
     predicted = simulate(resolve_scenario("exp2", overrides + ["assignment.compare=predicted"])).summary()
     assembled = predicted["phases"][-1]["assembled_s"]

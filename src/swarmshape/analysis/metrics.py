@@ -207,6 +207,8 @@ def summarize(result) -> dict:
         "safety_distance_m": s.safety_distance_m,
         "close_pairs": int(result.close_pairs.shape[0]),
         "safety": safety,
+        "safety_filter": result.safety_filter,
+        "safety_filter_ms": result.safety_filter_ms,
         "faults": fault_recovery(result, phases),
         "transitions": result.transitions,
         "reassignments": int(result.slot_changes.shape[0]),

@@ -125,7 +125,10 @@ class LeaderConfig(_Model):
     start_speed_mps: NonNegative
     target_m: Vector
     target_speed_mps: NonNegative
-    max_accel_mps2: Positive = 10.0
+    #: m/s²: the plan's peak acceleration. Unset: with ``safety.filter = "barrier"`` half the followers'
+    #: braking authority (what they can follow with room to catch up, swarmshape.sim.setup.leader_accel_limit),
+    #: else 10 m/s²
+    max_accel_mps2: Positive | None = None
     arrival_s: Positive | None = None
     #: "along_path": both velocities point from start to target; "level": the target velocity is
     #: horizontal (same heading), so the leader does not keep descending after arrival.
@@ -201,13 +204,42 @@ class EventConfig(_Model):
 
 
 class SafetyConfig(_Model):
-    """Limits checked by the safety monitor (unset: not checked) and the reactive separation layer."""
+    """Limits checked by the safety monitor (unset: not checked) and the safety filter of every control step."""
 
     max_speed_mps: Positive | None = None
     max_accel_mps2: Positive | None = None
+    #: m (world z): the floor the monitor checks; with ``filter = "barrier"`` a barrier keeps every
+    #: follower above it (unset: the ground, ``world.ground_z_m``)
     min_altitude_m: Finite | None = None
+    #: m (world z): the ceiling, checked and (``filter = "barrier"``) held alike
     max_altitude_m: Finite | None = None
+    #: The safety filter of every control step: "barrier" (braking barriers for pairs, floor, ceiling
+    #: and fence, kept in discrete time: swarmshape.safety.barrier), "reactive" (the heuristic
+    #: braking layer, swarmshape.safety.reactive), "none" (the paper: nothing between the control law
+    #: and the vehicle, except the reactive layer while a safe transition's precondition fails)
+    filter: Literal["barrier", "reactive", "none"] = "barrier"
+    #: Old spelling of ``filter = "reactive"`` (true) kept for existing files; ``filter`` wins when both are set
     reactive: bool = False
+    #: How many neighbours a follower may have to brake for at once: each pair barrier counts on a_b/k of
+    #: its braking authority (swarmshape.safety.barrier). Larger: earlier braking, fewer conflicts in dense crowds
+    barrier_crowd: Annotated[float, Field(ge=1, le=64, allow_inf_nan=False)] = 1.0
+    #: m, world: an optional box the barrier filter keeps followers in, [x_min, x_max, y_min, y_max]
+    geofence_m: Annotated[list[Finite], Field(min_length=4, max_length=4)] | None = None
+
+    @model_validator(mode="after")
+    def _consistent(self):
+        if self.reactive and "filter" not in self.model_fields_set:
+            object.__setattr__(self, "filter", "reactive")
+        if self.min_altitude_m is not None and self.max_altitude_m is not None \
+                and self.min_altitude_m >= self.max_altitude_m:
+            raise ValueError(f"min_altitude_m: the floor {self.min_altitude_m:g} m must be below the ceiling "
+                             f"max_altitude_m = {self.max_altitude_m:g} m")
+        if self.geofence_m is not None:
+            x_min, x_max, y_min, y_max = self.geofence_m
+            if not (x_min < x_max and y_min < y_max):
+                raise ValueError(f"geofence_m: must be [x_min, x_max, y_min, y_max] with x_min < x_max and "
+                                 f"y_min < y_max, got {self.geofence_m}")
+        return self
 
 
 class LossEvent(_Model):

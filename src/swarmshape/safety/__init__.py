@@ -1,9 +1,11 @@
-"""The safety layer: the monitor and its continuous separation check, CAPT transitions with their
+"""The safety layer: the barrier filter and its proof, the monitor and its continuous separation check, CAPT transitions with their
 proof, the reactive separation layer, and the pre-flight report's text.
 
 Core package: no printing, no plotting, no files.
 """
 
+from swarmshape.safety.barrier import Authority, BarrierFilter, FilterStep
+from swarmshape.safety.filter_log import FilterLog, describe as describe_filter
 from swarmshape.safety.capt import (PARKING_SPACING, SafeTransition, leader_clearance, parking_offsets,
                                     plan_safe_transition)
 from swarmshape.safety.monitor import MAX_INTERVAL_STEPS, PDIST_MAX_DRONES, SafetyLimits, SafetyMonitor
@@ -11,6 +13,6 @@ from swarmshape.safety.reactive import reactive_separation
 from swarmshape.safety.report import format_safety
 from swarmshape.safety.separation import excursion_bound, interval_closest
 
-__all__ = ["PARKING_SPACING", "SafeTransition", "leader_clearance", "parking_offsets", "plan_safe_transition",
+__all__ = ["Authority", "BarrierFilter", "FilterLog", "FilterStep", "describe_filter", "PARKING_SPACING", "SafeTransition", "leader_clearance", "parking_offsets", "plan_safe_transition",
            "MAX_INTERVAL_STEPS", "PDIST_MAX_DRONES", "SafetyLimits", "SafetyMonitor", "reactive_separation", "format_safety", "excursion_bound",
            "interval_closest"]

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from swarmshape.safety.filter_log import describe as describe_filter
+
 __all__ = ["format_safety"]
 
 
@@ -67,6 +69,8 @@ def format_safety(summary: dict) -> str:
                          f"({actuators['cut_drone_steps']}); {change}: mean {actuators['mean_cut_mps2']:.2f} m/s², "
                          f"largest {actuators['max_cut_mps2']:.2f} m/s² (drone {actuators['max_cut_drone']} at "
                          f"t = {_fmt(actuators['max_cut_at_s'], 's')})")
+    if "safety_filter" in summary:
+        lines += [""] + describe_filter(summary["safety_filter"], summary.get("safety_filter_ms"))
     for plan in summary.get("transitions", []):
         lines.append(f"safe transition at {plan['at_s']:.2f} s: {plan['route']}, {plan['duration_s']:.1f} s, CAPT "
                      f"precondition {'holds' if plan['capt_precondition'] else 'FAILS'}" + _tracking(plan))

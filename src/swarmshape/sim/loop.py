@@ -32,7 +32,7 @@ import numpy as np
 
 from swarmshape.assignment import assign
 from swarmshape.model import Scenario, ScenarioError
-from swarmshape.safety import SafetyMonitor
+from swarmshape.safety import FilterLog, SafetyMonitor
 from swarmshape.sim import stages
 from swarmshape.sim.actuators import ActuatorLog, thrust_vector
 from swarmshape.sim.dynamics import Achieved, SwarmState, achieved_acceleration, step
@@ -78,6 +78,8 @@ class _RunState:
         self.phases, self.faults, self.transitions = [], [], []
         self.phase_key, self.yaw, self.transition, self.transition_key = None, 0.0, None, None
         self.guarded = False  # reactive layer on until a transition that failed CAPT's precondition settles
+        self.filter_log = FilterLog(s.safety.filter, None if setup.barrier is None else setup.barrier.authority,
+                                    setup.leader_accel_mps2, setup.control_period_s)
 
     def slots_held(self) -> np.ndarray:
         """(N,) each drone's slot of the formation, -1 for the leader, lost drones and spares."""
@@ -153,7 +155,10 @@ def _control_step(setup: Setup, run: _RunState, t: float):
     accel = stages.control_law(setup, t, run.fleet, sensed, ref, position, velocity)
     run.guarded = stages.still_guarded(run.guarded, run.transition is not None, run.slot_now, position,
                                        sensed.followers, s.tolerance_m)
-    run.accel = stages.safety_filter(setup, run.fleet, run.guarded, accel, position, velocity)
+    begin = time.perf_counter()
+    run.accel, step = stages.safety_filter(setup, t, run.fleet, run.guarded, accel, position, velocity)
+    if step is not None:
+        run.filter_log.add(t, step, time.perf_counter() - begin, first=run.filter_log.steps == 0)
 
 
 def simulate(scenario: Scenario, *, progress=None, recorder=None, record: str = "auto",
@@ -388,6 +393,7 @@ def _result(setup, run, history, path_length, wall_start, error):
         assignment_solve_s=np.array(run.matching.solve_seconds), safety=safety,
         close_pairs=close_pairs, path_length_m=path_length,
         rotor_speed_max=arrays["rotor_speed_max"], actuators=run.actuators.report(),
+        safety_filter=run.filter_log.report(), safety_filter_ms=run.filter_log.timing(),
         wall_time_s=time.perf_counter() - wall_start, completed=reason is None, stop_reason=reason,
         recording=str(history.path) if hasattr(history, "path") else None,
     )

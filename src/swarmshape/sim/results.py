@@ -42,6 +42,8 @@ class SimResult:
     path_length_m : (N,) — m, distance flown by each drone
     rotor_speed_max : (T, N) — rad/s, each drone's fastest rotor for the command held then (NaN: not flying)
     actuators : dict — the actuator chain's figures (max rotor speed, saturation, tilt)
+    safety_filter : dict — what the safety filter did (:class:`~swarmshape.safety.FilterLog`): infeasible
+        steps, barriers violated when a step began, whether the barrier theorem holds for the run
     completed : bool — False for a run stopped early (``stop_reason`` says why)
     """
 
@@ -70,6 +72,8 @@ class SimResult:
     path_length_m: np.ndarray
     rotor_speed_max: np.ndarray
     actuators: dict
+    safety_filter: dict = field(default_factory=dict)
+    safety_filter_ms: dict = field(default_factory=dict)
     wall_time_s: float = 0.0
     completed: bool = True
     stop_reason: str | None = None

@@ -16,13 +16,53 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from swarmshape.model import GRAVITY_MPS2, LeaderPlan, Scenario, custom_formation, heading_yaw, make_formation, \
-    plan_leader, slot_positions
-from swarmshape.safety import PARKING_SPACING, SafetyLimits, parking_offsets
+    peak_acceleration, plan_leader, slot_positions
+from swarmshape.safety import PARKING_SPACING, Authority, BarrierFilter, SafetyLimits, parking_offsets
 from swarmshape.sim.actuators import QuadrotorParams
 from swarmshape.sim.control import BrakingGains, VehicleParams
 from swarmshape.sim.dynamics import GeometricController, Quadrotor, RigidQuadrotorParams, ThrustCone
 
-__all__ = ["Setup", "plan_for", "formation_yaw", "initial_state", "vehicle_notes"]
+__all__ = ["Setup", "plan_for", "formation_yaw", "initial_state", "vehicle_notes", "follower_authority",
+           "leader_accel_limit", "barrier_filter", "LEADER_SHARE", "DEFAULT_LEADER_ACCEL_MPS2"]
+
+#: With ``safety.filter = "barrier"`` and ``leader.max_accel_mps2`` unset, the leader's plan peaks at this
+#: share of the followers' braking authority ``a_b``: its slots then ask no more of the followers than
+#: that, the rest is theirs to catch up with, and the pair barrier against the leader keeps ``a_b − a_L``.
+LEADER_SHARE = 0.5
+DEFAULT_LEADER_ACCEL_MPS2 = 10.0  # m/s²: unset and no barrier filter (the figures of the paper's vehicle)
+
+
+def follower_authority(scenario: Scenario) -> Authority:
+    """What every follower can always do (:class:`~swarmshape.safety.Authority`): inside its thrust
+    cone and the control laws' limit, or (``dynamics.thrust_cone = false``) within the laws' limit."""
+    limit = law_accel_limit(scenario)
+    if not scenario.dynamics.thrust_cone:
+        return Authority.from_limit(limit)
+    cone = ThrustCone.from_vehicle(scenario.vehicle)
+    return Authority.from_cone(cone.max_tilt_rad, cone.min_specific_force_mps2, cone.max_specific_force_mps2, limit)
+
+
+def leader_accel_limit(scenario: Scenario) -> float:
+    """m/s²: the leader plan's peak acceleration: ``leader.max_accel_mps2``; unset, ``LEADER_SHARE·a_b``
+    of the followers with ``safety.filter = "barrier"``, else ``DEFAULT_LEADER_ACCEL_MPS2``."""
+    if scenario.leader.max_accel_mps2 is not None:
+        return scenario.leader.max_accel_mps2
+    if scenario.safety.filter != "barrier":
+        return DEFAULT_LEADER_ACCEL_MPS2
+    return LEADER_SHARE * follower_authority(scenario).braking_mps2
+
+
+def barrier_filter(scenario: Scenario, control_period_s: float) -> BarrierFilter:
+    """The barrier filter of a run: ``D_s``, the hold, the followers' authority, the floor
+    (``safety.min_altitude_m``, else the ground), the ceiling and the fence."""
+    from swarmshape.sim.faults import ground_height
+
+    safety = scenario.safety
+    floor = safety.min_altitude_m if safety.min_altitude_m is not None else ground_height(scenario)
+    return BarrierFilter(scenario.safety_distance_m, control_period_s, follower_authority(scenario), floor_m=floor,
+                         ceiling_m=safety.max_altitude_m,
+                         fence_m=None if safety.geofence_m is None else tuple(safety.geofence_m),
+                         crowd=safety.barrier_crowd)
 
 
 def plan_for(scenario: Scenario) -> LeaderPlan:
@@ -37,7 +77,7 @@ def plan_for(scenario: Scenario) -> LeaderPlan:
     if leader.target_direction == "level" and np.hypot(direction[0], direction[1]) > 1e-9:
         arrival_direction = np.array([direction[0], direction[1], 0.0]) / np.hypot(direction[0], direction[1])
     return plan_leader(start, leader.start_speed_mps * direction, target, leader.target_speed_mps * arrival_direction,
-                       max_accel_mps2=leader.max_accel_mps2, arrival_s=leader.arrival_s)
+                       max_accel_mps2=leader_accel_limit(scenario), arrival_s=leader.arrival_s)
 
 
 def formation_yaw(scenario: Scenario, formation_name: str, v_leader, previous_yaw: float) -> float:
@@ -53,7 +93,8 @@ class Setup:
     """A scenario's fixed parts: ``plan`` (the leader's), ``vehicle``, ``gains``, ``rotors``,
     ``limits`` (the safety monitor's), ``cone`` (what the vehicles can fly; None: unconstrained),
     ``quadrotor`` (the rigid-body model, None for point masses), ``names`` (formation names in scenario order), the scheduled
-    ``losses`` and formation ``events`` sorted by time."""
+    ``losses`` and formation ``events`` sorted by time; ``barrier`` the safety filter (None unless
+    ``safety.filter = "barrier"``) and ``leader_accel_mps2`` the plan's peak acceleration."""
 
     scenario: Scenario
     plan: LeaderPlan
@@ -66,6 +107,8 @@ class Setup:
     names: list
     losses: tuple
     events: tuple
+    barrier: BarrierFilter | None = None
+    leader_accel_mps2: float = 0.0
     _formations: dict = field(default_factory=dict, repr=False)  # memo of (formation, n_slots)
 
     @property
@@ -75,8 +118,9 @@ class Setup:
 
     @classmethod
     def from_scenario(cls, s: Scenario) -> "Setup":
+        plan = plan_for(s)
         return cls(
-            scenario=s, plan=plan_for(s),
+            scenario=s, plan=plan,
             vehicle=VehicleParams(s.vehicle.mass_kg, law_accel_limit(s), s.vehicle.max_speed_mps),
             gains=BrakingGains(s.control.position_gain_per_s, s.control.velocity_gain_per_s, s.control.braking_fraction,
                                s.control.vertical_share),
@@ -87,7 +131,9 @@ class Setup:
             cone=ThrustCone.from_vehicle(s.vehicle) if s.dynamics.thrust_cone else None,
             quadrotor=quadrotor_for(s) if s.dynamics.model == "quadrotor" else None,
             names=list(s.formations), losses=tuple(sorted(s.faults.losses, key=lambda e: e.at_s)),
-            events=tuple(sorted(s.events, key=lambda e: e.at_s)))
+            events=tuple(sorted(s.events, key=lambda e: e.at_s)),
+            barrier=barrier_filter(s, control_steps(s) * s.dt_s) if s.safety.filter == "barrier" else None,
+            leader_accel_mps2=leader_peak_accel(plan))
 
     def formation(self, name: str, count: int, n_followers: int):
         """``(formation, n_slots)``: formation ``name`` for ``count`` slots, with parking places for
@@ -154,6 +200,12 @@ def initial_state(scenario: Scenario, plan: LeaderPlan, rng: np.random.Generator
     return position, velocity
 
 
+def leader_peak_accel(plan: LeaderPlan) -> float:
+    """m/s²: the largest ``|a|`` of the leader's plan (a cubic: at one of its ends; 0 after arrival)."""
+    return peak_acceleration(plan.start_position, plan.start_velocity, plan.target_position, plan.target_velocity,
+                             plan.arrival_s)
+
+
 def law_accel_limit(scenario: Scenario) -> float:
     """The acceleration limit (m/s²) the control laws plan with: ``vehicle.max_accel_mps2``, and
     with the thrust cone no more than it gives from hover in every direction (so the braking law
@@ -179,9 +231,19 @@ def vehicle_notes(scenario: Scenario) -> list[str]:
                      f"{scenario.vehicle.max_tilt_deg:g} deg): from hover it gives {ways}; the control laws plan "
                      f"with {law_limit:.1f} m/s² and commands are cut to the cone")
     hovering = scenario.leader.start_m == scenario.leader.target_m
-    if scenario.leader.max_accel_mps2 > law_limit and not hovering:
-        notes.append(f"leader.max_accel_mps2 = {scenario.leader.max_accel_mps2:g} m/s² is more than the followers "
+    leader_limit = leader_accel_limit(scenario)
+    if scenario.leader.max_accel_mps2 is None and scenario.safety.filter == "barrier" and not hovering:
+        notes.append(f"leader.max_accel_mps2 unset: the leader's plan keeps within {leader_limit:.2f} m/s², "
+                     f"{LEADER_SHARE:g} of the followers' braking authority a_b = "
+                     f"{follower_authority(scenario).braking_mps2:.2f} m/s² (the rest is theirs to catch up with)")
+    elif leader_limit > law_limit and not hovering:
+        notes.append(f"leader.max_accel_mps2 = {leader_limit:g} m/s² is more than the followers "
                      f"can fly ({law_limit:.1f} m/s²): they fall behind their slots while the leader accelerates")
+    elif scenario.safety.filter == "barrier" and not hovering \
+            and leader_limit >= follower_authority(scenario).braking_mps2:
+        notes.append(f"leader.max_accel_mps2 = {leader_limit:g} m/s² is not below the followers' braking authority "
+                     f"a_b = {follower_authority(scenario).braking_mps2:.2f} m/s²: a follower near the leader cannot "
+                     f"out-brake it (the barrier against the leader may be infeasible; unset it to derive one)")
     drag = scenario.dynamics.rotor_drag_per_s if scenario.dynamics.model == "quadrotor" else 0.0
     if drag > 0:
         top = GRAVITY_MPS2 * math.tan(math.radians(scenario.vehicle.max_tilt_deg)) / drag

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from swarmshape.model import slot_positions, yaw_rotation
+from swarmshape.model import GRAVITY_MPS2, slot_positions, yaw_rotation
 from swarmshape.safety import plan_safe_transition, reactive_separation
 from swarmshape.sim.control import braking_law, paper_law
 from swarmshape.sim.faults import promote_follower, random_losses
@@ -26,7 +26,7 @@ from swarmshape.sim.setup import Setup, formation_yaw
 
 __all__ = ["Fleet", "Faults", "Sensed", "Targets", "Reference", "apply_faults", "leader_truth", "sense",
            "choose_formation", "plan_transition", "lookahead_slots", "transition_reference", "slot_reference",
-           "control_law", "still_guarded", "safety_filter", "tracking_error", "matched_positions"]
+           "control_law", "still_guarded", "safety_filter", "leader_accel_bounds", "tracking_error", "matched_positions"]
 
 _TIME_SLACK_S = 1e-9  # an event scheduled at t happens at the control step at t despite rounding
 
@@ -260,16 +260,43 @@ def still_guarded(guarded: bool, in_transition: bool, slot_now, position, follow
     return not bool(np.nanmax(error, initial=0.0) <= tolerance_m)
 
 
-def safety_filter(setup: Setup, fleet: Fleet, guarded: bool, accel: np.ndarray, position, velocity) -> np.ndarray:
-    """Safety stage: the reactive layer (k-d tree pairs) where asked for, or while ``guarded``.
-    Returns the (N, 3) accelerations, m/s², world; the plan's leader is an obstacle, not moved."""
+def leader_accel_bounds(plan, t: float, hold_s: float):
+    """``(centre (3,), radius)`` m/s², world: a ball holding the plan's acceleration over ``[t, t + hold_s]``
+    (the cubic's acceleration is linear in time before arrival and 0 after: both ends, and 0 when
+    arrival falls inside)."""
+    start, end = plan.state(t)[2], plan.state(t + hold_s)[2]
+    centre = 0.5 * (start + end)
+    radius = 0.5 * float(np.linalg.norm(end - start))
+    if t < plan.arrival_s < t + hold_s:
+        before = plan.state(plan.arrival_s * (1 - 1e-12))[2]
+        centre = start
+        radius = max(float(np.linalg.norm(before - start)), float(np.linalg.norm(start)))
+    return centre, radius + 1e-9
+
+
+def safety_filter(setup: Setup, t: float, fleet: Fleet, guarded: bool, accel: np.ndarray, position, velocity):
+    """Safety stage (``safety.filter``): the barrier filter (:class:`~swarmshape.safety.BarrierFilter`:
+    every flying follower's command changed as little as possible so that no pair, floor, ceiling or
+    fence barrier breaks within the hold; the plan's leader and lost drones are obstacles), or the
+    reactive layer (k-d tree pairs) where asked for or while ``guarded``, or nothing.
+    Returns ``(accel (N, 3) m/s² world, FilterStep or None)``."""
     s = setup.scenario
-    if not (s.safety.reactive or guarded):
-        return accel
+    if setup.barrier is not None:
+        movable = fleet.alive.copy()
+        centre = np.zeros((movable.size, 3))
+        centre[~fleet.alive, 2] = -GRAVITY_MPS2  # lost drones fall (within g of it: landing, at rest)
+        spread = np.where(fleet.alive, 0.0, GRAVITY_MPS2)
+        if fleet.leader >= 0 and fleet.leader_kinematic:
+            movable[fleet.leader] = False
+            centre[fleet.leader], spread[fleet.leader] = leader_accel_bounds(setup.plan, t, setup.control_period_s)
+        step = setup.barrier.apply(position, velocity, accel, movable, centre, spread)
+        return step.accel, step
+    if not (s.safety.filter == "reactive" or guarded):
+        return accel, None
     flying = np.nonzero(fleet.alive)[0]
     if flying.size > 1:
         accel = accel.copy()
         movable = ~((flying == fleet.leader) & fleet.leader_kinematic)
         accel[flying] = reactive_separation(position[flying], velocity[flying], accel[flying], s.safety_distance_m,
                                             s.vehicle.max_accel_mps2, movable, s.control_period_s)
-    return accel
+    return accel, None

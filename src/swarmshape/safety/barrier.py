@@ -1,0 +1,331 @@
+"""The safety filter: braking barriers for every close pair, the floor, the ceiling and a geofence,
+kept in discrete time by each drone's own least-squares problem (``safety.filter = "barrier"``).
+
+The model
+---------
+Point masses ``p̈_i = a_i``; each control step every drone's command ``a_i`` is held for the
+control period ``T`` (zero-order hold) and integrated exactly. A command inside the vehicle's
+reachable set flies unchanged; the filter keeps every command inside an inscribed polytope ``P``
+of that set (:class:`Authority`): the thrust cone's 16 facets ``|f_h| <= f_z·tan(tilt)·cos(π/16)``
+(``f = a + g ẑ``), ``f_min <= f_z <= f_max·cos(tilt)``, and a 16-sided prism of the control laws'
+own acceleration limit. Two numbers follow from ``P``:
+
+* the braking authority ``a_b``, the largest acceleration every drone can produce in *every*
+  direction: the radius of the largest ball about 0 inside ``P``, i.e.
+  ``a_b = min(g·sin(tilt'), g − f_min, f_max·cos(tilt) − g, a_lim·cos(π/16))`` with
+  ``tan(tilt') = tan(tilt)·cos(π/16)`` (45°, f_min = 2 m/s²: 6.87 m/s²);
+* ``a_cap``, the largest ``|a|`` in ``P`` (a vertex), which bounds what a neighbour can do.
+
+Barriers
+--------
+A pair ``(i, j)`` at distance ``d``, ``n = (p_j − p_i)/d``, is safe when
+``h = d − D_s − max(0, −ḋ)²/(2A) >= 0`` (the braking-distance barrier of Wang, Ames and Egerstedt,
+2017, with ``A = 2·a_b`` for two drones, ``a_b − a_O`` against an obstacle whose acceleration
+stays within ``ρ`` of a known ``c`` over the hold, ``a_O = |c| + ρ``: the leader on its plan, a lost
+drone falling). Within one hold the filter looks along
+the *fixed* direction ``n``: ``s(τ) = nᵀΔp(τ)`` is a lower bound on the distance, and a one-dimensional
+double integrator with the relative acceleration ``u = nᵀ(a_j − a_i)``. The pair's constraint is
+``u >= u_min``, the least ``u`` for which (:func:`~.barrier_kernels.holds`)
+
+(a) ``s(τ) − D_s >= 0`` for every ``τ`` in ``[0, T]``, and
+(b) ``s(T) − D_s >= (max(0, −ṡ(T)) + ε)² / (2A)``, ``ε = (17/16)·a_m²·T³ / D_s``,
+
+where ``a_m`` bounds the relative acceleration across ``n`` (``a_cap`` per drone, ``a_O`` per
+obstacle). Each drone takes half of ``u_min`` against a drone, all of it against an obstacle, whose
+own part along ``n`` is taken at its least, ``nᵀc − ρ``.
+
+**Theorem** (one hold). If at a control step every drone's command satisfies all of its
+constraints (its problem is *feasible*), then during the next ``T`` seconds every pair whose
+constraint was built stays at least ``D_s`` apart, every drone stays above the floor (below the
+ceiling, inside the fence), and every pair ends with ``h >= 0``. Pairs not built are farther than
+the radius from which no command can bring them within ``D_s`` in ``T`` (nor out of ``h >= 0``).
+*Proof sketch.* ``|Δp(τ)| >= s(τ) >= D_s`` by (a). At ``T``, write the relative state across
+``n`` as ``q = v⊥T + e_q``, ``r = v⊥ + e_r`` with ``|e_q| <= a_m·T²/2``, ``|e_r| <= a_m·T``;
+then ``q·r >= T|v⊥|² − (3/2)·a_m·T²·|v⊥| − a_m²T³/2 >= −(17/16)·a_m²·T³``, so
+``−ḋ(T) = (s·(−ṡ) − q·r)/d <= max(0, −ṡ(T)) + ε`` (``d >= s >= D_s``), and ``d(T) − D_s >= s(T) − D_s``:
+(b) gives ``h(T) >= 0``. Walls are exact one-dimensional barriers (their direction does not turn).
+The assumptions: commands inside ``P`` fly exactly (point mass with its cone; no wind, no speed
+clip), neighbours' positions and velocities are known, and obstacles keep within their bounds.
+
+Feasibility. A pair's own constraint alone is met by braking along ``n`` at ``a_b`` whenever it
+starts with ``h`` at least ``ε``-inside; constraints can still conflict (a drone between two
+others, a pair against the floor). A drone whose problem has no solution falls back in the stated
+priority — walls, then pairs, then the formation: the polytope and the walls hold and it brakes away
+from its pairs at ``a_b`` — and the step is recorded (:class:`FilterStep`). A run without such a
+step carries the theorem's guarantee at every step. Pairs or walls already violated (a start
+closer than ``D_s``) cannot be held; they get full braking and are recorded as *given*.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from swarmshape.safety.barrier_kernels import least_accels, project_drones
+
+__all__ = ["Authority", "BarrierFilter", "FilterStep", "GRAVITY_MPS2", "pair_margin"]
+
+GRAVITY_MPS2 = 9.81
+_SIDES = 16
+
+
+@dataclass(frozen=True, eq=False)
+class Authority:
+    """What every drone can always do (m/s², world): ``braking_mps2`` (``a_b``, in every direction),
+    ``up_mps2`` / ``down_mps2`` (straight up or down), ``largest_mps2`` (``a_cap``, the largest ``|a|``)
+    and the polytope ``rows @ a <= bounds`` (K, 3), (K,) that every filtered command lies in."""
+
+    braking_mps2: float
+    up_mps2: float
+    down_mps2: float
+    largest_mps2: float
+    rows: np.ndarray
+    bounds: np.ndarray
+
+    @classmethod
+    def from_cone(cls, max_tilt_rad: float, min_specific_force_mps2: float, max_specific_force_mps2: float,
+                  accel_limit_mps2: float, gravity_mps2: float = GRAVITY_MPS2) -> "Authority":
+        """Inside the thrust cone (tilt from +z, ``f_min <= f_z``, ``|f| <= f_max``) and the laws'
+        limit ``accel_limit_mps2``."""
+        g, shrink = gravity_mps2, math.cos(math.pi / _SIDES)
+        slope = math.tan(max_tilt_rad) * shrink
+        # the top f_z <= F: every point of the polytope there (radius at most min(F·tan(tilt), a_lim)) has |f| <= f_max
+        f_max, limit = max_specific_force_mps2, accel_limit_mps2
+        top = f_max * math.cos(max_tilt_rad)
+        if f_max > limit and math.sqrt(f_max ** 2 - limit ** 2) * math.tan(max_tilt_rad) > limit:
+            top = max(top, math.sqrt(f_max ** 2 - limit ** 2))
+        if not (min_specific_force_mps2 < g < top):
+            raise ValueError(f"vehicle: within the thrust cone the rotors give f_max = {f_max:.3g} m/s², too little "
+                             f"above g to brake upwards (safety.filter = \"barrier\" needs f_min < g < {top:.3g})")
+        angles = 2 * np.pi * np.arange(_SIDES) / _SIDES
+        horizontal = np.column_stack([np.cos(angles), np.sin(angles)])
+        cone = np.column_stack([horizontal, np.full(_SIDES, -slope)])  # c·a_h − slope·a_z <= slope·g
+        prism = np.column_stack([horizontal, np.zeros(_SIDES)])
+        rows = np.vstack([cone, prism, [[0, 0, -1.0], [0, 0, 1.0]]])
+        down, up = min(g - min_specific_force_mps2, limit), min(top - g, limit)
+        bounds = np.concatenate([np.full(_SIDES, slope * g), np.full(_SIDES, limit * shrink), [down, up]])
+        braking = min(g * math.sin(math.atan(slope)), down, up, limit * shrink)
+        return cls(braking, up, down, _largest(rows, bounds), rows, bounds)
+
+    @classmethod
+    def from_limit(cls, accel_limit_mps2: float) -> "Authority":
+        """Any acceleration up to ``accel_limit_mps2`` (the paper's point mass): an inscribed prism."""
+        side = accel_limit_mps2 / math.sqrt(2.0)
+        shrink = math.cos(math.pi / _SIDES)
+        angles = 2 * np.pi * np.arange(_SIDES) / _SIDES
+        rows = np.vstack([np.column_stack([np.cos(angles), np.sin(angles), np.zeros(_SIDES)]),
+                          [[0, 0, -1.0], [0, 0, 1.0]]])
+        bounds = np.concatenate([np.full(_SIDES, side * shrink), [side, side]])
+        return cls(side * shrink, side, side, _largest(rows, bounds), rows, bounds)
+
+    def contains(self, accel: np.ndarray, tolerance: float = 1e-9) -> np.ndarray:
+        """(N,) bool: which accelerations (N, 3) lie in the polytope."""
+        return (np.asarray(accel) @ self.rows.T <= self.bounds + tolerance).all(axis=1)
+
+
+def _largest(rows, bounds) -> float:
+    """The largest ``|a|`` over the polytope: at a vertex (every triple of planes, kept if inside)."""
+    best = 0.0
+    k = rows.shape[0]
+    for a in range(k):
+        for b in range(a + 1, k):
+            for c in range(b + 1, k):
+                m = rows[[a, b, c]]
+                if abs(np.linalg.det(m)) < 1e-9:
+                    continue
+                point = np.linalg.solve(m, bounds[[a, b, c]])
+                if (rows @ point <= bounds + 1e-7).all():
+                    best = max(best, float(np.linalg.norm(point)))
+    return best
+
+
+def pair_margin(across_mps2: float, period_s: float, safety_distance_m: float) -> float:
+    """``ε = (17/16)·a_m²·T³ / D_s`` (m/s): how much faster a pair can close at the end of a hold than
+    along the direction it started with, when ``a_m`` bounds the relative acceleration across it."""
+    return 17.0 / 16.0 * across_mps2 ** 2 * period_s ** 3 / safety_distance_m
+
+
+@dataclass(frozen=True, eq=False)
+class FilterStep:
+    """One control step of the filter: ``accel`` (N, 3) m/s² world, the filtered commands;
+    ``infeasible`` the drones whose problem had no solution (they flew the backup); ``given_pairs``
+    (P, 2) and ``given_walls`` (drone ids) the barriers already violated before the step (full
+    braking); ``pairs`` how many pair constraints were built; ``changed`` how many commands moved."""
+
+    accel: np.ndarray
+    infeasible: np.ndarray
+    given_pairs: np.ndarray
+    given_walls: np.ndarray
+    pairs: int
+    changed: int
+
+
+@dataclass(frozen=True, eq=False)
+class BarrierFilter:
+    """The filter's fixed parts: ``safety_distance_m`` (``D_s``), ``period_s`` (the hold ``T``),
+    ``authority`` (:class:`Authority`), walls ``floor_m`` / ``ceiling_m`` (world z, None: none) and
+    ``fence_m`` ``(x_min, x_max, y_min, y_max)`` (None: none)."""
+
+    safety_distance_m: float
+    period_s: float
+    authority: Authority
+    floor_m: float | None = None
+    ceiling_m: float | None = None
+    fence_m: tuple | None = None
+    crowd: float = 1.0
+
+    def apply(self, position, velocity, nominal, movable, obstacle_accel_mps2=None, obstacle_spread_mps2=None) -> FilterStep:
+        """Filter the nominal commands (N, 3) m/s², world, of the ``movable`` (N,) bool drones; the
+        others (the leader on its plan, lost drones) are obstacles whose acceleration over the hold
+        stays within ``obstacle_spread_mps2`` (N,) m/s² of ``obstacle_accel_mps2`` (N, 3) m/s²
+        (default 0 and 0: at rest). ``position`` (N, 3) m and ``velocity`` (N, 3) m/s, world."""
+        nominal, movable = np.asarray(nominal, float), np.asarray(movable, bool)
+        walls, pairs = self.constraints(position, velocity, movable, obstacle_accel_mps2, obstacle_spread_mps2)
+        return self._solve(nominal, movable, walls, pairs)
+
+    def constraints(self, position, velocity, movable, obstacle_accel_mps2=None, obstacle_spread_mps2=None):
+        """Every drone's own half-spaces ``row·a_i <= bound`` besides the polytope: ``(walls, pairs)``,
+        each ``(drone ids, rows (K, 3), bounds (K,), given)`` (walls' ``given``: drone ids; pairs':
+        (P, 2) pairs). Arguments as for :meth:`apply`."""
+        position, velocity = np.asarray(position, float), np.asarray(velocity, float)
+        movable = np.asarray(movable, bool)
+        n = position.shape[0]
+        centre = np.zeros((n, 3)) if obstacle_accel_mps2 is None else np.asarray(obstacle_accel_mps2, float)
+        spread = np.zeros(n) if obstacle_spread_mps2 is None else np.asarray(obstacle_spread_mps2, float)
+        centre = np.where(movable[:, None], 0.0, centre)
+        spread = np.where(movable, 0.0, spread)
+        cap = np.where(movable, self.authority.largest_mps2, np.linalg.norm(centre, axis=1) + spread)
+        walls = self._wall_rows(position, velocity, movable)
+        return walls, self._pair_rows(position, velocity, movable, cap, centre, spread, walls[0])
+
+    # -- constraints ------------------------------------------------------------------------------
+    def _radius(self, velocity, cap) -> float:
+        """Beyond this distance (m) no pair can be brought inside ``D_s`` or out of ``h >= 0`` in one hold."""
+        a = self.authority
+        spread = float(np.linalg.norm(velocity - velocity.mean(axis=0), axis=1).max()) if len(velocity) else 0.0
+        speed, across, hold = 2 * spread, 2 * float(cap.max()), self.period_s
+        weakest = min(2 * a.braking_mps2, max(a.braking_mps2 - float(cap.max(initial=0.0)), 0.1 * a.braking_mps2),
+                      a.braking_mps2)
+        margin = pair_margin(across, hold, self.safety_distance_m)
+        return (self.safety_distance_m + speed * hold + 0.5 * across * hold ** 2
+                + (speed + across * hold + margin) ** 2 / (2 * weakest) + 1e-6)
+
+    def _pair_rows(self, position, velocity, movable, cap, centre, spread, walled):
+        """(drone, row (3,), bound) for every pair constraint, and the given pairs (P, 2)."""
+        empty = (np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros(0), np.zeros((0, 2), np.int64))
+        if position.shape[0] < 2:
+            return empty
+        pairs = cKDTree(position).query_pairs(self._radius(velocity, cap), output_type="ndarray")
+        if pairs.size == 0:
+            return empty
+        i, j = pairs[:, 0], pairs[:, 1]
+        keep = movable[i] | movable[j]
+        i, j = i[keep], j[keep]
+        gap = position[j] - position[i]
+        distance = np.maximum(np.linalg.norm(gap, axis=1), 1e-12)
+        axis = gap / distance[:, None]
+        rate = np.einsum("ij,ij->i", velocity[j] - velocity[i], axis)
+        both = movable[i] & movable[j]
+        # an obstacle's least push along the axis (towards the movable drone counts against it):
+        # j obstacle: nᵀa_j >= nᵀc_j − ρ_j; i obstacle: −nᵀa_i >= −nᵀc_i − ρ_i
+        along = np.where(movable[i], np.einsum("ij,ij->i", centre[j], axis) - spread[j],
+                         -np.einsum("ij,ij->i", centre[i], axis) - spread[i])
+        along = np.where(both, 0.0, along)
+        own = self.authority.largest_mps2
+        b = self.authority.braking_mps2
+        other = np.where(movable[i], cap[j], cap[i])
+        # A drone near several others brakes for all of them with one command: each pair counts on
+        # a_b/k of it, k = ``crowd`` fixed for the run (a k changing with the state would move the safe set).
+        b_pair = b / self.crowd
+        authority = np.where(both, 2 * b_pair, np.maximum(b_pair - other, 0.1 * b_pair))
+        lowest = np.where(both, -2 * own, -own + along)
+        highest = np.where(both, 2 * own, own + along)
+        margin = pair_margin(cap[i] + cap[j], self.period_s, self.safety_distance_m)
+        gap_m = distance - self.safety_distance_m
+        least = least_accels(gap_m, rate, authority, margin, lowest, highest, self.period_s)
+        # A drone that must push away from an obstacle or a wall this step ("pinned") cannot also brake
+        # for a neighbour: a pair with a pinned drone is held as if only the other one braked (A = a_b),
+        # and that one takes the whole pair (below), so it gives way in time.
+        pinned = np.zeros(movable.size, dtype=bool)
+        pushing = ~both & np.isfinite(least) & (least - along > 0)
+        pinned[np.where(movable[i], i, j)[pushing]] = True
+        pinned[walled] = True
+        hampered = both & (pinned[i] | pinned[j])
+        if hampered.any():
+            least[hampered] = least_accels(gap_m[hampered], rate[hampered], np.full(int(hampered.sum()), b),
+                                           margin[hampered], lowest[hampered], highest[hampered], self.period_s)
+        given = np.isinf(least) & (least > 0)
+        least = np.where(given, np.where(both, 2 * b, b + along), least)  # full braking: the most it can do
+        built = np.isfinite(least)
+        i, j, axis, least, both, along = i[built], j[built], axis[built], least[built], both[built], along[built]
+        # Shares of u >= u_min: half each between two drones, except that a pinned drone leaves the whole
+        # pair to the other one, which is free to give way (the sum is u_min either way: the proof holds).
+        share_i = np.where(both, np.where(pinned[i] == pinned[j], 0.5, np.where(pinned[i], 0.0, 1.0)) * least,
+                           least - along)
+        share_j = np.where(both, least - np.where(both, share_i, 0.0), least - along)
+        drones = np.concatenate([i[movable[i]], j[movable[j]]])
+        rows = np.concatenate([axis[movable[i]], -axis[movable[j]]])  # i: nᵀa_i <= −share_i; j: −nᵀa_j <= −share_j
+        bounds = np.concatenate([-share_i[movable[i]], -share_j[movable[j]]])
+        given_pairs = np.column_stack([pairs[keep][given, 0], pairs[keep][given, 1]]).astype(np.int64)
+        return drones, rows, bounds, given_pairs
+
+    def _wall_rows(self, position, velocity, movable):
+        """(drone, row, bound, given) for the floor, ceiling and fence of every movable drone."""
+        a = self.authority
+        walls = []  # (axis index, sign, wall position, authority towards it)
+        if self.floor_m is not None:
+            walls.append((2, 1.0, self.floor_m, a.up_mps2))
+        if self.ceiling_m is not None:
+            walls.append((2, -1.0, self.ceiling_m, a.down_mps2))
+        if self.fence_m is not None:
+            x_min, x_max, y_min, y_max = self.fence_m
+            walls += [(0, 1.0, x_min, a.braking_mps2), (0, -1.0, x_max, a.braking_mps2),
+                      (1, 1.0, y_min, a.braking_mps2), (1, -1.0, y_max, a.braking_mps2)]
+        ids = np.nonzero(movable)[0]
+        drones, rows, bounds, given = [], [], [], []
+        for axis, sign, wall, authority in walls:
+            gap = sign * (position[ids, axis] - wall)
+            rate = sign * velocity[ids, axis]
+            count = ids.size
+            least = least_accels(gap, rate, np.full(count, authority), np.zeros(count), np.full(count, -a.largest_mps2),
+                                 np.full(count, authority), self.period_s)
+            broken = np.isinf(least) & (least > 0)
+            least = np.where(broken, authority, least)
+            built = np.isfinite(least)
+            row = np.zeros(3)
+            row[axis] = -sign  # sign·a_axis >= least
+            drones.append(ids[built])
+            rows.append(np.broadcast_to(row, (int(built.sum()), 3)))
+            bounds.append(-least[built])
+            given.append(ids[broken])
+        if not walls:
+            return np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros(0), np.zeros(0, np.int64)
+        return (np.concatenate(drones), np.concatenate(rows), np.concatenate(bounds),
+                np.unique(np.concatenate(given)))
+
+    def _solve(self, nominal, movable, wall_rows, pair_rows) -> FilterStep:
+        n = nominal.shape[0]
+        wall_drones, wall_row, wall_bound, given_walls = wall_rows
+        pair_drones, pair_row, pair_bound, given_pairs = pair_rows
+        drones = np.concatenate([wall_drones, pair_drones])
+        kind = np.concatenate([np.zeros(wall_drones.size), np.ones(pair_drones.size)])  # walls first per drone
+        order = np.lexsort((kind, drones))
+        rows = np.ascontiguousarray(np.concatenate([wall_row, pair_row])[order])
+        bounds = np.concatenate([wall_bound, pair_bound])[order]
+        offsets = np.zeros(n + 1, np.int64)
+        np.cumsum(np.bincount(drones, minlength=n), out=offsets[1:])
+        hard = np.bincount(wall_drones, minlength=n).astype(np.int64)
+        ids = np.nonzero(movable)[0]
+        solved = np.empty((ids.size, 3))
+        feasible = np.empty(ids.size, dtype=np.bool_)
+        # rows belong to movable drones only, sorted by drone: the movable drones' slices are contiguous
+        sub_offsets = np.append(offsets[ids], offsets[-1])
+        project_drones(np.ascontiguousarray(nominal[ids]), self.authority.rows, self.authority.bounds, sub_offsets,
+                       rows, bounds, hard[ids], self.authority.braking_mps2, solved, feasible)
+        accel = nominal.copy()
+        accel[ids] = solved
+        changed = int((np.abs(solved - nominal[ids]) > 1e-12).any(axis=1).sum())
+        return FilterStep(accel, ids[~feasible], given_pairs, given_walls, int(pair_drones.size), changed)

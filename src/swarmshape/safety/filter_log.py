@@ -1,0 +1,99 @@
+"""What the safety filter did in a run: every step where a drone's problem had no solution, every
+barrier already violated when a step began, and the figures ``summary.json`` reports."""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["FilterLog", "LISTED", "describe"]
+
+LISTED = 50  # steps listed in full in the report (all are counted)
+
+
+class FilterLog:
+    """Collects :class:`~swarmshape.safety.barrier.FilterStep` records of one run (``add``) and
+    reports them (``report``). ``mode`` is the run's ``safety.filter``; ``authority`` its
+    :class:`~swarmshape.safety.barrier.Authority` (None: no barrier filter)."""
+
+    def __init__(self, mode: str, authority=None, leader_accel_mps2: float = 0.0, period_s: float = 0.0):
+        self.mode, self.authority = mode, authority
+        self.leader_accel_mps2, self.period_s = leader_accel_mps2, period_s
+        self.steps = self.infeasible_steps = self.infeasible_drone_steps = self.changed_drone_steps = 0
+        self.most_pairs = 0
+        self.infeasible, self.violated = [], []
+        self.violated_steps = 0
+        self.given_pairs, self.given_walls = set(), set()
+        self.seconds = 0.0
+
+    def add(self, t: float, step, seconds: float = 0.0, first: bool = False) -> None:
+        """One control step at ``t`` s; ``first``: the run's first step (violations there are given)."""
+        self.steps += 1
+        self.seconds += seconds
+        self.changed_drone_steps += step.changed
+        self.most_pairs = max(self.most_pairs, step.pairs)
+        if step.infeasible.size:
+            self.infeasible_steps += 1
+            self.infeasible_drone_steps += int(step.infeasible.size)
+            if len(self.infeasible) < LISTED:
+                self.infeasible.append({"at_s": round(float(t), 6), "drones": step.infeasible[:20].tolist(),
+                                        "count": int(step.infeasible.size)})
+        if step.given_pairs.size or step.given_walls.size:
+            if first:
+                self.given_pairs.update(map(tuple, step.given_pairs.tolist()))
+                self.given_walls.update(step.given_walls.tolist())
+                return
+            pairs = [p for p in map(tuple, step.given_pairs.tolist()) if p not in self.given_pairs]
+            walls = [w for w in step.given_walls.tolist() if w not in self.given_walls]
+            if pairs or walls:
+                self.violated_steps += 1
+                if len(self.violated) < LISTED:
+                    self.violated.append({"at_s": round(float(t), 6), "pairs": [list(p) for p in pairs[:10]],
+                                          "walls": walls[:10]})
+
+    def timing(self) -> dict:
+        """Wall time of the filter (``summary.json["safety_filter_ms"]``, apart: it differs run to run)."""
+        return {"total": round(1e3 * self.seconds, 3), "mean": round(1e3 * self.seconds / self.steps, 4) if self.steps else 0.0}
+
+    def report(self) -> dict:
+        """The ``safety_filter`` section of ``summary.json``."""
+        out = {"mode": self.mode, "steps": self.steps}
+        if self.authority is None:
+            return out
+        a = self.authority
+        out.update({
+            "braking_authority_mps2": round(a.braking_mps2, 6), "up_mps2": round(a.up_mps2, 6),
+            "down_mps2": round(a.down_mps2, 6), "largest_mps2": round(a.largest_mps2, 6),
+            "leader_accel_mps2": round(float(self.leader_accel_mps2), 6), "hold_s": self.period_s,
+            "infeasible_steps": self.infeasible_steps, "infeasible_drone_steps": self.infeasible_drone_steps,
+            "infeasible": self.infeasible,
+            "given_pairs": sorted(list(p) for p in self.given_pairs)[:LISTED], "given_pair_count": len(self.given_pairs),
+            "given_walls": sorted(self.given_walls)[:LISTED], "given_wall_count": len(self.given_walls),
+            "violated_steps": self.violated_steps, "violated": self.violated,
+            "changed_drone_steps": self.changed_drone_steps, "most_pair_constraints": self.most_pairs,
+            "guarantee": self.infeasible_steps == 0 and self.violated_steps == 0,
+        })
+        return out
+
+
+def describe(report: dict, timing: dict | None = None) -> list[str]:
+    """The report's lines for ``swarmshape check`` (``timing``: ``summary.json["safety_filter_ms"]``)."""
+    if not report or report.get("mode") != "barrier":
+        mode = report.get("mode", "none") if report else "none"
+        return [f"safety filter: {mode} (no barrier: nothing keeps drones apart or above the floor by construction)"]
+    lines = [f"safety filter: barrier, a_b = {report['braking_authority_mps2']:.2f} m/s² in every direction, "
+             f"floor {report['up_mps2']:.2f} m/s² up, leader within {report['leader_accel_mps2']:.2f} m/s², "
+             f"{report['steps']} steps" + (f" ({timing['mean']:.2f} ms each)" if timing else "")]
+    if report["guarantee"]:
+        lines.append("  every step feasible: the barrier theorem holds for the whole run (swarmshape.safety.barrier)")
+    else:
+        lines.append(f"  NO GUARANTEE: {report['infeasible_steps']} steps with an infeasible drone "
+                     f"({report['infeasible_drone_steps']} drone-steps), {report['violated_steps']} steps began "
+                     "with a barrier violated")
+        for item in report["infeasible"][:10]:
+            lines.append(f"    t = {item['at_s']:.2f} s: {item['count']} drones infeasible, e.g. {item['drones'][:8]}")
+        for item in report["violated"][:10]:
+            lines.append(f"    t = {item['at_s']:.2f} s: violated pairs {item['pairs'][:5]}, walls {item['walls'][:5]}")
+    if report["given_pair_count"] or report["given_wall_count"]:
+        lines.append(f"  given at the start (not caused): {report['given_pair_count']} pairs closer than the barrier "
+                     f"allows, {report['given_wall_count']} drones past a wall; the filter brakes them apart first")
+    return lines
