@@ -202,23 +202,41 @@ class BarrierFilter:
         return walls, self._pair_rows(position, velocity, movable, cap, centre, spread, walls[0])
 
     # -- constraints ------------------------------------------------------------------------------
-    def _radius(self, velocity, cap) -> float:
-        """Beyond this distance (m) no pair can be brought inside ``D_s`` or out of ``h >= 0`` in one hold."""
-        a = self.authority
-        spread = float(np.linalg.norm(velocity - velocity.mean(axis=0), axis=1).max()) if len(velocity) else 0.0
-        speed, across, hold = 2 * spread, 2 * float(cap.max()), self.period_s
-        weakest = min(2 * a.braking_mps2, max(a.braking_mps2 - float(cap.max(initial=0.0)), 0.1 * a.braking_mps2),
-                      a.braking_mps2)
-        margin = pair_margin(across, hold, self.safety_distance_m)
-        return (self.safety_distance_m + speed * hold + 0.5 * across * hold ** 2
-                + (speed + across * hold + margin) ** 2 / (2 * weakest) + 1e-6)
+    def _radius(self, speed_mps: float, across_mps2: float, authority_mps2: float) -> float:
+        """Beyond this distance (m) a pair closing at most at ``speed_mps``, with relative acceleration
+        at most ``across_mps2``, cannot come inside ``D_s`` or leave ``h >= 0`` (authority ``A``) in one hold."""
+        hold = self.period_s
+        margin = pair_margin(across_mps2, hold, self.safety_distance_m)
+        return (self.safety_distance_m + speed_mps * hold + 0.5 * across_mps2 * hold ** 2
+                + (speed_mps + across_mps2 * hold + margin) ** 2 / (2 * authority_mps2) + 1e-6)
+
+    def _candidate_pairs(self, position, velocity, movable, cap):
+        """(P, 2) pairs ``i < j`` that may need a constraint: drone pairs within the drones' radius, and
+        each obstacle's pairs within its own (weaker authority, its own acceleration bound)."""
+        b = self.authority.braking_mps2 / self.crowd
+        spread = np.linalg.norm(velocity - velocity.mean(axis=0), axis=1)
+        fastest = float(spread.max())
+        tree = cKDTree(position)
+        pairs = tree.query_pairs(self._radius(2 * fastest, 2 * self.authority.largest_mps2, 2 * b),
+                                 output_type="ndarray")
+        obstacles = np.nonzero(~movable)[0]
+        if obstacles.size:
+            extra = []
+            for o in obstacles:  # a handful: the leader, lost drones
+                radius = self._radius(spread[o] + fastest, self.authority.largest_mps2 + cap[o],
+                                      max(b - cap[o], 0.1 * b))
+                near = np.asarray(tree.query_ball_point(position[o], radius), dtype=np.int64)
+                near = near[near != o]
+                extra.append(np.column_stack([np.minimum(near, o), np.maximum(near, o)]))
+            pairs = np.unique(np.vstack([pairs.reshape(-1, 2)] + extra), axis=0)
+        return pairs
 
     def _pair_rows(self, position, velocity, movable, cap, centre, spread, walled):
         """(drone, row (3,), bound) for every pair constraint, and the given pairs (P, 2)."""
         empty = (np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros(0), np.zeros((0, 2), np.int64))
         if position.shape[0] < 2:
             return empty
-        pairs = cKDTree(position).query_pairs(self._radius(velocity, cap), output_type="ndarray")
+        pairs = self._candidate_pairs(position, velocity, movable, cap)
         if pairs.size == 0:
             return empty
         i, j = pairs[:, 0], pairs[:, 1]
