@@ -118,6 +118,17 @@ def _start(command, log):
     return subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
 
 
+def _scheduler_address(path, deadline: float) -> str:
+    """The scheduler's address once its file is written whole: the file exists before the scheduler
+    has written it (reading it at once found it empty in 1 of 18 repeats)."""
+    while time.time() < deadline:
+        try:
+            return json.loads(path.read_text())["address"]
+        except (FileNotFoundError, json.JSONDecodeError, KeyError):
+            time.sleep(0.1)
+    raise AssertionError(f"no scheduler address in {path} within the deadline")
+
+
 def test_scheduler_in_separate_processes_survives_a_killed_worker(tmp_path):
     scheduler_file = tmp_path / "scheduler.json"
     log = open(tmp_path / "cluster.log", "w")
@@ -128,9 +139,7 @@ def test_scheduler_in_separate_processes_survives_a_killed_worker(tmp_path):
                                 "--no-dashboard"], log)]
     try:
         deadline = time.time() + 60
-        while not scheduler_file.exists() and time.time() < deadline:
-            time.sleep(0.2)
-        address = json.loads(scheduler_file.read_text())["address"]
+        address = _scheduler_address(scheduler_file, deadline)
         processes += [_start(worker, log), _start(worker, log)]
         out = tmp_path / "sweep"
         command = [sys.executable, "-m", "swarmshape.cli", "sweep", "exp1", "--seeds", "0:8", "--out", str(out),
