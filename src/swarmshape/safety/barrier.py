@@ -70,6 +70,7 @@ __all__ = ["Authority", "BarrierFilter", "FilterStep", "GRAVITY_MPS2", "pair_mar
 
 GRAVITY_MPS2 = 9.81
 _SIDES = 16
+NEGOTIATION_ROUNDS = 4  # rounds in which stuck drones hand their part of a pair to a neighbour
 
 
 @dataclass(frozen=True, eq=False)
@@ -187,9 +188,8 @@ class BarrierFilter:
         return self._solve(nominal, movable, walls, pairs)
 
     def constraints(self, position, velocity, movable, obstacle_accel_mps2=None, obstacle_spread_mps2=None):
-        """Every drone's own half-spaces ``row·a_i <= bound`` besides the polytope: ``(walls, pairs)``,
-        each ``(drone ids, rows (K, 3), bounds (K,), given)`` (walls' ``given``: drone ids; pairs':
-        (P, 2) pairs). Arguments as for :meth:`apply`."""
+        """The walls ``(drone ids, rows (K, 3), bounds (K,), given drone ids)`` and the pairs
+        (:class:`_Pairs`) of a step. Arguments as for :meth:`apply`."""
         position, velocity = np.asarray(position, float), np.asarray(velocity, float)
         movable = np.asarray(movable, bool)
         n = position.shape[0]
@@ -200,6 +200,12 @@ class BarrierFilter:
         cap = np.where(movable, self.authority.largest_mps2, np.linalg.norm(centre, axis=1) + spread)
         walls = self._wall_rows(position, velocity, movable)
         return walls, self._pair_rows(position, velocity, movable, cap, centre, spread, walls[0])
+
+    def constraint_rows(self, position, velocity, movable, obstacle_accel_mps2=None, obstacle_spread_mps2=None):
+        """As :meth:`constraints`, the pairs as ``(drone ids, rows, bounds, given)`` with the first
+        round's shares (what each drone solves before any negotiation)."""
+        walls, pairs = self.constraints(position, velocity, movable, obstacle_accel_mps2, obstacle_spread_mps2)
+        return walls, (*pairs.rows(pairs.share_i, pairs.share_j), pairs.given)
 
     # -- constraints ------------------------------------------------------------------------------
     def _radius(self, speed_mps: float, across_mps2: float, authority_mps2: float) -> float:
@@ -232,8 +238,10 @@ class BarrierFilter:
         return pairs
 
     def _pair_rows(self, position, velocity, movable, cap, centre, spread, walled):
-        """(drone, row (3,), bound) for every pair constraint, and the given pairs (P, 2)."""
-        empty = (np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros(0), np.zeros((0, 2), np.int64))
+        """Every pair constraint with each drone's share of it (:class:`_Pairs`)."""
+        none, nothing = np.zeros(0, np.int64), np.zeros(0)
+        empty = _Pairs(none, none, np.zeros((0, 3)), none.astype(bool), none.astype(bool), none.astype(bool), nothing,
+                       nothing, nothing, np.zeros((0, 2), np.int64))
         if position.shape[0] < 2:
             return empty
         pairs = self._candidate_pairs(position, velocity, movable, cap)
@@ -284,11 +292,8 @@ class BarrierFilter:
         share_i = np.where(both, np.where(pinned[i] == pinned[j], 0.5, np.where(pinned[i], 0.0, 1.0)) * least,
                            least - along)
         share_j = np.where(both, least - np.where(both, share_i, 0.0), least - along)
-        drones = np.concatenate([i[movable[i]], j[movable[j]]])
-        rows = np.concatenate([axis[movable[i]], -axis[movable[j]]])  # i: nᵀa_i <= −share_i; j: −nᵀa_j <= −share_j
-        bounds = np.concatenate([-share_i[movable[i]], -share_j[movable[j]]])
         given_pairs = np.column_stack([pairs[keep][given, 0], pairs[keep][given, 1]]).astype(np.int64)
-        return drones, rows, bounds, given_pairs
+        return _Pairs(i, j, axis, movable[i], movable[j], both, share_i, share_j, least, given_pairs)
 
     def _wall_rows(self, position, velocity, movable):
         """(drone, row, bound, given) for the floor, ceiling and fence of every movable drone."""
@@ -324,10 +329,65 @@ class BarrierFilter:
         return (np.concatenate(drones), np.concatenate(rows), np.concatenate(bounds),
                 np.unique(np.concatenate(given)))
 
-    def _solve(self, nominal, movable, wall_rows, pair_rows) -> FilterStep:
+    def _solve(self, nominal, movable, wall_rows, pairs) -> FilterStep:
+        """Each movable drone's problem; then up to ``NEGOTIATION_ROUNDS`` rounds in which a drone whose
+        problem has no solution hands its part of each pair to a neighbour that solved its own (the
+        neighbour takes up to its whole ``a_b``, the shares of every pair still sum to ``u_min``) and
+        both solve again. Last, every pair and wall is checked on the commands themselves (the
+        theorem's premise): the drones of any that fails are reported."""
+        ids = np.nonzero(movable)[0]
+        solved = np.empty((ids.size, 3))
+        feasible = np.empty(ids.size, dtype=np.bool_)
+        share_i, share_j = pairs.share_i.copy(), pairs.share_j.copy()
+        moved = np.zeros(share_i.size, dtype=bool)
+        b = self.authority.braking_mps2
+        for _ in range(NEGOTIATION_ROUNDS + 1):
+            self._project(nominal, ids, wall_rows, pairs.rows(share_i, share_j), solved, feasible)
+            stuck = np.zeros(nominal.shape[0], dtype=bool)
+            stuck[ids[~feasible]] = True
+            give_i = pairs.both & ~moved & stuck[pairs.i] & ~stuck[pairs.j] & (share_i > pairs.least - b)
+            give_j = pairs.both & ~moved & stuck[pairs.j] & ~stuck[pairs.i] & (share_j > pairs.least - b)
+            if not (give_i.any() or give_j.any()):
+                break
+            # the stuck drone solves with the most its neighbour could leave it (the neighbour braking
+            # at a_b), then keeps the part it takes in that solution and leaves only the rest
+            relaxed_i = np.where(give_i, pairs.least - b, share_i)
+            relaxed_j = np.where(give_j, pairs.least - b, share_j)
+            self._project(nominal, ids, wall_rows, pairs.rows(relaxed_i, relaxed_j), solved, feasible)
+            accel = nominal.copy()
+            accel[ids] = solved
+            part_i = -np.einsum("ij,ij->i", pairs.axis, accel[pairs.i])
+            part_j = np.einsum("ij,ij->i", pairs.axis, accel[pairs.j])
+            share_i = np.where(give_i, np.maximum(part_i, pairs.least - b), share_i)
+            share_j = np.where(give_i, pairs.least - share_i, share_j)
+            share_j = np.where(give_j, np.maximum(part_j, pairs.least - b), share_j)
+            share_i = np.where(give_j, pairs.least - share_j, share_i)
+            moved |= give_i | give_j
+        accel = nominal.copy()
+        accel[ids] = solved
+        failed = self._unmet(accel, movable, wall_rows, pairs)
+        failed[ids[~feasible]] = True
+        changed = int((np.abs(solved - nominal[ids]) > 1e-12).any(axis=1).sum())
+        return FilterStep(accel, np.nonzero(failed)[0], pairs.given, wall_rows[3], int(pairs.i.size), changed)
+
+    def _unmet(self, accel, movable, wall_rows, pairs, tolerance: float = 1e-9) -> np.ndarray:
+        """(N,) bool: drones in a pair or at a wall whose constraint the commands ``accel`` do not meet."""
+        failed = np.zeros(accel.shape[0], dtype=bool)
+        drones, rows, bounds, _ = wall_rows
+        failed[drones[np.einsum("ij,ij->i", rows, accel[drones]) > bounds + tolerance]] = True
+        part_i = -np.einsum("ij,ij->i", pairs.axis, accel[pairs.i])
+        part_j = np.einsum("ij,ij->i", pairs.axis, accel[pairs.j])
+        unmet = np.where(pairs.both, part_i + part_j < pairs.least - tolerance,  # an obstacle's side: its least push
+                         np.where(pairs.movable_i, part_i < pairs.share_i - tolerance, part_j < pairs.share_j - tolerance))
+        failed[pairs.i[unmet & pairs.movable_i]] = True
+        failed[pairs.j[unmet & pairs.movable_j]] = True
+        return failed & movable
+
+    def _project(self, nominal, ids, wall_rows, pair_rows, solved, feasible):
+        """Solve the problems of the drones ``ids`` (writes ``solved``, ``feasible``)."""
         n = nominal.shape[0]
-        wall_drones, wall_row, wall_bound, given_walls = wall_rows
-        pair_drones, pair_row, pair_bound, given_pairs = pair_rows
+        wall_drones, wall_row, wall_bound, _ = wall_rows
+        pair_drones, pair_row, pair_bound = pair_rows
         drones = np.concatenate([wall_drones, pair_drones])
         kind = np.concatenate([np.zeros(wall_drones.size), np.ones(pair_drones.size)])  # walls first per drone
         order = np.lexsort((kind, drones))
@@ -336,14 +396,30 @@ class BarrierFilter:
         offsets = np.zeros(n + 1, np.int64)
         np.cumsum(np.bincount(drones, minlength=n), out=offsets[1:])
         hard = np.bincount(wall_drones, minlength=n).astype(np.int64)
-        ids = np.nonzero(movable)[0]
-        solved = np.empty((ids.size, 3))
-        feasible = np.empty(ids.size, dtype=np.bool_)
         # rows belong to movable drones only, sorted by drone: the movable drones' slices are contiguous
         sub_offsets = np.append(offsets[ids], offsets[-1])
         project_drones(np.ascontiguousarray(nominal[ids]), self.authority.rows, self.authority.bounds, sub_offsets,
                        rows, bounds, hard[ids], self.authority.braking_mps2, solved, feasible)
-        accel = nominal.copy()
-        accel[ids] = solved
-        changed = int((np.abs(solved - nominal[ids]) > 1e-12).any(axis=1).sum())
-        return FilterStep(accel, ids[~feasible], given_pairs, given_walls, int(pair_drones.size), changed)
+
+
+@dataclass(frozen=True, eq=False)
+class _Pairs:
+    """The pair constraints of a step: pairs ``(i, j)``, their axes ``n`` (from i to j), which side
+    is movable, ``least`` (``u_min``), each side's share and the pairs already given (violated)."""
+
+    i: np.ndarray
+    j: np.ndarray
+    axis: np.ndarray
+    movable_i: np.ndarray
+    movable_j: np.ndarray
+    both: np.ndarray
+    share_i: np.ndarray
+    share_j: np.ndarray
+    least: np.ndarray
+    given: np.ndarray
+
+    def rows(self, share_i, share_j):
+        """(drone ids, rows (K, 3), bounds (K,)): i: ``nᵀa_i <= −share_i``, j: ``−nᵀa_j <= −share_j``."""
+        mi, mj = self.movable_i, self.movable_j
+        return (np.concatenate([self.i[mi], self.j[mj]]), np.concatenate([self.axis[mi], -self.axis[mj]]),
+                np.concatenate([-share_i[mi], -share_j[mj]]))
