@@ -217,25 +217,30 @@ class BarrierFilter:
                 + (speed_mps + across_mps2 * hold + margin) ** 2 / (2 * authority_mps2) + 1e-6)
 
     def _candidate_pairs(self, position, velocity, movable, cap):
-        """(P, 2) pairs ``i < j`` that may need a constraint: drone pairs within the drones' radius, and
-        each obstacle's pairs within its own (weaker authority, its own acceleration bound)."""
+        """(P, 2) pairs ``i < j`` that may need a constraint. A pair closes at most at ``s_i + s_j``
+        (``s`` each drone's speed about the mean): pairs of drones up to the 99th percentile ``s_q``
+        within the radius for ``2·s_q``, each faster drone's within its radius for ``s_i + max s``,
+        and each obstacle's within its own (weaker authority, its own acceleration bound)."""
         b = self.authority.braking_mps2 / self.crowd
-        spread = np.linalg.norm(velocity - velocity.mean(axis=0), axis=1)
-        fastest = float(spread.max())
-        tree = cKDTree(position)
-        pairs = tree.query_pairs(self._radius(2 * fastest, 2 * self.authority.largest_mps2, 2 * b),
-                                 output_type="ndarray")
+        across = 2 * self.authority.largest_mps2
+        speed = np.linalg.norm(velocity - velocity.mean(axis=0), axis=1)
+        typical, fastest = float(np.quantile(speed, 0.99)), float(speed.max())
+        tree = cKDTree(position, balanced_tree=False, compact_nodes=False)  # built every step: the quick build
+        found = [tree.query_pairs(self._radius(2 * typical, across, 2 * b), output_type="ndarray").reshape(-1, 2)]
+        fast = np.nonzero((speed > typical) & movable)[0]
+        if fast.size:
+            radii = self._radius(speed[fast] + fastest, across, 2 * b)
+            found.append(_ball_pairs(tree, position, fast, radii))
         obstacles = np.nonzero(~movable)[0]
         if obstacles.size:
-            extra = []
-            for o in obstacles:  # a handful: the leader, lost drones
-                radius = self._radius(spread[o] + fastest, self.authority.largest_mps2 + cap[o],
-                                      max(b - cap[o], 0.1 * b))
-                near = np.asarray(tree.query_ball_point(position[o], radius), dtype=np.int64)
-                near = near[near != o]
-                extra.append(np.column_stack([np.minimum(near, o), np.maximum(near, o)]))
-            pairs = np.unique(np.vstack([pairs.reshape(-1, 2)] + extra), axis=0)
-        return pairs
+            radii = self._radius(speed[obstacles] + fastest, self.authority.largest_mps2 + cap[obstacles],
+                                 np.maximum(b - cap[obstacles], 0.1 * b))
+            found.append(_ball_pairs(tree, position, obstacles, radii))
+        if len(found) == 1:
+            return found[0]
+        pairs = np.vstack(found)
+        key = np.unique(pairs[:, 0] * position.shape[0] + pairs[:, 1])  # each pair once
+        return np.column_stack([key // position.shape[0], key % position.shape[0]])
 
     def _pair_rows(self, position, velocity, movable, cap, centre, spread, walled):
         """Every pair constraint with each drone's share of it (:class:`_Pairs`)."""
@@ -400,6 +405,18 @@ class BarrierFilter:
         sub_offsets = np.append(offsets[ids], offsets[-1])
         project_drones(np.ascontiguousarray(nominal[ids]), self.authority.rows, self.authority.bounds, sub_offsets,
                        rows, bounds, hard[ids], self.authority.braking_mps2, solved, feasible)
+
+
+def _ball_pairs(tree, position, centres, radii) -> np.ndarray:
+    """(P, 2) pairs ``(min, max)`` of each of ``centres`` with the points within its radius (itself left out)."""
+    lists = tree.query_ball_point(position[centres], radii, return_sorted=False)
+    sizes = np.fromiter((len(item) for item in lists), dtype=np.int64, count=len(lists))
+    if sizes.sum() == 0:
+        return np.zeros((0, 2), np.int64)
+    near = np.concatenate([np.asarray(item, dtype=np.int64) for item in lists if item])
+    own = np.repeat(centres, sizes)
+    keep = near != own
+    return np.column_stack([np.minimum(near, own), np.maximum(near, own)])[keep]
 
 
 @dataclass(frozen=True, eq=False)

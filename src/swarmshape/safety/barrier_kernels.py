@@ -158,6 +158,17 @@ def project_drones(nominal, shared_rows, shared_bounds, offsets, own_rows, own_b
     n = nominal.shape[0]
     for i in range(n):
         start, stop = offsets[i], offsets[i + 1]
+        if start == stop:  # no walls, no pairs: inside the polytope already, or its projection
+            inside = True
+            for k in range(shared_rows.shape[0]):
+                r = shared_rows[k]
+                if r[0] * nominal[i, 0] + r[1] * nominal[i, 1] + r[2] * nominal[i, 2] > shared_bounds[k]:
+                    inside = False
+                    break
+            if inside:
+                solved[i] = nominal[i]
+                feasible[i] = True
+                continue
         size = shared_rows.shape[0] + stop - start
         rows = np.empty((size, 3))
         bounds = np.empty(size)
@@ -183,3 +194,4 @@ def project_drones(nominal, shared_rows, shared_bounds, offsets, own_rows, own_b
             solved[i] = point
         else:
             solved[i] = nominal[i]
+
