@@ -18,6 +18,7 @@ G = 9.81
 TILT, F_MIN, F_MAX, LIMIT = math.radians(45.0), 2.0, 360.0, 7.81
 AUTHORITY = Authority.from_cone(TILT, F_MIN, F_MAX, LIMIT)
 D_S, HOLD = 5.0, 0.05
+FENCE = 2.0  # m: the property test's fence, [-2, 32] m in x and y
 
 
 def test_braking_authority_follows_from_the_cone():
@@ -69,11 +70,13 @@ def _barrier_min(position, velocity, floor_m):
     rate = np.einsum("ijk,ijk->ij", velocity[None] - velocity[:, None], gap) / np.maximum(distance, 1e-12)
     pairs = distance - D_S - np.maximum(0, -rate) ** 2 / (2 * 2 * AUTHORITY.braking_mps2)
     floor = position[:, 2] - floor_m - np.maximum(0, -velocity[:, 2]) ** 2 / (2 * AUTHORITY.up_mps2)
-    return min(pairs[upper].min(), floor.min())
+    fence = [sign * (position[:, axis] - wall) - np.maximum(0, -sign * velocity[:, axis]) ** 2 / (2 * AUTHORITY.braking_mps2)
+             for axis, sign, wall in ((0, 1, -FENCE), (0, -1, FENCE + 30), (1, 1, -FENCE), (1, -1, FENCE + 30))]
+    return min(pairs[upper].min(), floor.min(), np.min(fence))
 
 
-@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.filter_too_much, HealthCheck.too_slow])
-@given(seed=st.integers(0, 2**32 - 1), n=st.integers(2, 14), box=st.floats(6.0, 30.0),
+@settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.filter_too_much, HealthCheck.too_slow])
+@given(seed=st.integers(0, 2**32 - 1), n=st.integers(2, 14), box=st.floats(6.0, 30.0),  # inside the fence
        speed=st.floats(0.5, 15.0), nominal_scale=st.floats(0.0, 20.0))
 def test_one_hold_under_the_filter_keeps_every_barrier(seed, n, box, speed, nominal_scale):
     """The theorem: from any state with every barrier >= 0, a feasible step keeps every pair >= D_s
@@ -92,7 +95,9 @@ def test_one_hold_under_the_filter_keeps_every_barrier(seed, n, box, speed, nomi
         low = 1.0
     velocity = low * direction
     nominal = nominal_scale * rng.standard_normal((n, 3))
-    step = BarrierFilter(D_S, HOLD, AUTHORITY, floor_m=0.0).apply(position, velocity, nominal, np.ones(n, bool))
+    fence = (-FENCE, FENCE + 30, -FENCE, FENCE + 30)
+    step = BarrierFilter(D_S, HOLD, AUTHORITY, floor_m=0.0, fence_m=fence).apply(position, velocity, nominal,
+                                                                                  np.ones(n, bool))
     if step.infeasible.size:
         return  # a conflict: recorded by the filter, outside the theorem
     assert AUTHORITY.contains(step.accel).all()
@@ -102,6 +107,7 @@ def test_one_hold_under_the_filter_keeps_every_barrier(seed, n, box, speed, nomi
     upper = np.triu_indices(n, 1)
     assert distance[:, upper[0], upper[1]].min() >= D_S - 1e-9
     assert path[:, :, 2].min() >= -1e-9
+    assert path[:, :, :2].min() >= -FENCE - 1e-9 and path[:, :, :2].max() <= FENCE + 30 + 1e-9
     assert _barrier_min(path[-1], velocity + step.accel * HOLD, 0.0) >= -1e-9
 
 
@@ -120,7 +126,7 @@ def test_each_drones_problem_is_solved_exactly():
     centre[0], spread[0] = [1.0, 0.0, 0.5], 0.3
     barrier = BarrierFilter(D_S, HOLD, AUTHORITY, floor_m=0.0, ceiling_m=60.0)
     step = barrier.apply(position, velocity, nominal, movable, centre, spread)
-    walls, pairs = barrier.constraints(position, velocity, movable, centre, spread)
+    walls, pairs = barrier.constraint_rows(position, velocity, movable, centre, spread)
     drones = np.concatenate([walls[0], pairs[0]])
     rows, bounds = np.vstack([walls[1], pairs[1]]), np.concatenate([walls[2], pairs[2]])
     checked = 0
@@ -183,6 +189,7 @@ def test_a_crowd_beyond_the_filters_count_is_reported_not_hidden():
     ({"min_altitude_m": 100.0, "max_altitude_m": 50.0}, "min_altitude_m: the floor 100 m must be below the ceiling"),
     ({"geofence_m": [10.0, 0.0, 0.0, 5.0]}, "geofence_m: must be [x_min, x_max, y_min, y_max]"),
     ({"filter": "barriers"}, "filter"),
+    ({"geofence_m": [-100.0, 100.0, -100.0, 100.0]}, "safety.geofence_m: [-100.0, 100.0, -100.0, 100.0] does not contain the leader's target_m"),
 ])
 def test_bad_safety_settings_are_one_line(safety, message):
     from swarmshape.model.loading import resolve_scenario

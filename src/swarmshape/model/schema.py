@@ -315,6 +315,12 @@ class Scenario(_Model):
 
     @model_validator(mode="after")
     def _cross_checks(self):
+        fence = self.safety.geofence_m
+        if fence is not None:
+            for name in ("start_m", "target_m"):
+                x, y, _ = getattr(self.leader, name)
+                if not (fence[0] <= x <= fence[1] and fence[2] <= y <= fence[3]):
+                    raise ValueError(f"safety.geofence_m: {fence} does not contain the leader's {name} {getattr(self.leader, name)}")
         names = set(self.formations)
         if self.formation not in names:
             raise ValueError(f"formation: {self.formation!r} is not among formations ({', '.join(sorted(names))})")
