@@ -147,9 +147,10 @@ def test_each_drones_problem_is_solved_exactly():
     assert checked > 40 and step.pairs > 0 and step.changed > 0
 
 
-def _fly(filter_on: bool, n: int = 8, radius: float = 30.0, seconds: float = 14.0, crowd: float = 4.0):
+def _fly(filter_on: bool, n: int = 8, radius: float = 30.0, seconds: float = 14.0, crowd: float = 4.0, watch=None):
     """n drones on a circle fly to the antipodal points through the centre (the classic barrier
-    benchmark), with a plain PD law; returns the closest approach over the run, m."""
+    benchmark), with a plain PD law; returns the closest approach over the run, m, and the drone-steps
+    the filter found infeasible (``watch``: a StallWatch fed every step)."""
     angles = 2 * np.pi * np.arange(n) / n
     position = np.column_stack([radius * np.cos(angles), radius * np.sin(angles), np.full(n, 20.0)])
     goal = position * [-1, -1, 1]
@@ -163,6 +164,8 @@ def _fly(filter_on: bool, n: int = 8, radius: float = 30.0, seconds: float = 14.
         if filter_on:
             step = barrier.apply(position, velocity, command, np.ones(n, bool))
             command, infeasible = step.accel, infeasible + step.infeasible.size
+            if watch is not None:
+                watch.update(k * HOLD, np.linalg.norm(goal - position, axis=1), step.held)
         for _ in range(int(round(HOLD / dt))):
             position = position + velocity * dt + 0.5 * command * dt * dt
             velocity = velocity + command * dt
@@ -176,6 +179,20 @@ def test_antipodal_swap_collides_without_the_filter_and_not_with_it():
     filtered, infeasible = _fly(True)
     assert unfiltered < 1.0  # they all meet in the middle
     assert infeasible == 0 and filtered >= D_S - 1e-6  # every step feasible: the theorem holds throughout
+
+
+def test_a_symmetric_deadlock_is_reported_as_stalls():
+    from swarmshape.safety import StallWatch
+
+    watch = StallWatch(8, 5.0, 1.0)
+    closest, infeasible = _fly(True, seconds=20.0, watch=watch)
+    report = watch.report()
+    assert closest >= D_S - 1e-6 and infeasible == 0
+    assert report["stalls"] == 8 and all(e["distance_m"] > 30 for e in report["stalled"])  # all stuck, safe
+    free = StallWatch(8, 5.0, 1.0)
+    free.update(0.0, np.full(8, 40.0), np.zeros(8, bool))
+    free.update(10.0, np.full(8, 40.0), np.zeros(8, bool))  # no progress, but nothing held it: not a stall
+    assert free.report()["stalls"] == 0
 
 
 def test_a_crowd_beyond_the_filters_count_is_reported_not_hidden():

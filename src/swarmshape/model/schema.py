@@ -223,6 +223,8 @@ class SafetyConfig(_Model):
     #: How many neighbours a follower may have to brake for at once: each pair barrier counts on a_b/k of
     #: its braking authority (swarmshape.safety.barrier). Larger: earlier braking, fewer conflicts in dense crowds
     barrier_crowd: Annotated[float, Field(ge=1, le=64, allow_inf_nan=False)] = 1.0
+    #: s: a follower the barrier filter holds back with no progress to its slot for this long is reported as stalled
+    stall_s: Positive = 5.0
     #: m, world: an optional box the barrier filter keeps followers in, [x_min, x_max, y_min, y_max]
     geofence_m: Annotated[list[Finite], Field(min_length=4, max_length=4)] | None = None
 

@@ -154,7 +154,8 @@ class FilterStep:
     """One control step of the filter: ``accel`` (N, 3) m/s² world, the filtered commands;
     ``infeasible`` the drones whose problem had no solution (they flew the backup); ``given_pairs``
     (P, 2) and ``given_walls`` (drone ids) the barriers already violated before the step (full
-    braking); ``pairs`` how many pair constraints were built; ``changed`` how many commands moved."""
+    braking); ``pairs`` how many pair constraints were built; ``changed`` how many commands moved;
+    ``held`` (N,) bool the drones with a pair constraint this step."""
 
     accel: np.ndarray
     infeasible: np.ndarray
@@ -162,6 +163,7 @@ class FilterStep:
     given_walls: np.ndarray
     pairs: int
     changed: int
+    held: np.ndarray | None = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -373,7 +375,10 @@ class BarrierFilter:
         failed = self._unmet(accel, movable, wall_rows, pairs)
         failed[ids[~feasible]] = True
         changed = int((np.abs(solved - nominal[ids]) > 1e-12).any(axis=1).sum())
-        return FilterStep(accel, np.nonzero(failed)[0], pairs.given, wall_rows[3], int(pairs.i.size), changed)
+        held = np.zeros(nominal.shape[0], dtype=bool)
+        held[pairs.i[pairs.movable_i]] = True
+        held[pairs.j[pairs.movable_j]] = True
+        return FilterStep(accel, np.nonzero(failed)[0], pairs.given, wall_rows[3], int(pairs.i.size), changed, held)
 
     def _unmet(self, accel, movable, wall_rows, pairs, tolerance: float = 1e-9) -> np.ndarray:
         """(N,) bool: drones in a pair or at a wall whose constraint the commands ``accel`` do not meet."""

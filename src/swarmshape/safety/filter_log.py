@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["FilterLog", "LISTED", "describe"]
+__all__ = ["FilterLog", "StallWatch", "LISTED", "describe"]
 
 LISTED = 50  # steps listed in full in the report (all are counted)
 
@@ -75,6 +75,43 @@ class FilterLog:
         return out
 
 
+class StallWatch:
+    """Drones the filter holds back from their slots (barrier deadlocks: head-on pairs, crowds).
+
+    A drone is *stalled* when for ``stall_s`` seconds it has come no closer to its slot (by 0.5 m or
+    2 %), is farther than ``tolerance_m`` from it, and the filter held it by a pair constraint in at
+    least half of those steps. Each episode is reported once, with when it began and how far the drone was."""
+
+    def __init__(self, n_drones: int, stall_s: float, tolerance_m: float):
+        self.stall_s, self.tolerance_m = stall_s, tolerance_m
+        self.best = np.full(n_drones, np.inf)
+        self.since = np.zeros(n_drones)
+        self.held_steps = np.zeros(n_drones)
+        self.steps = np.zeros(n_drones)
+        self.open = np.zeros(n_drones, dtype=bool)
+        self.episodes, self.count = [], 0
+
+    def update(self, t: float, distance_m: np.ndarray, held: np.ndarray) -> None:
+        """``distance_m`` (N,) each drone's distance to its slot now (NaN: none); ``held`` (N,) bool."""
+        known = np.isfinite(distance_m)
+        improved = ~known | (distance_m < self.best - np.maximum(0.5, 0.02 * np.where(np.isfinite(self.best), self.best, 0)))
+        self.best = np.where(improved, np.where(known, distance_m, np.inf), self.best)
+        self.since = np.where(improved, t, self.since)
+        self.held_steps = np.where(improved, 0, self.held_steps + held)
+        self.steps = np.where(improved, 0, self.steps + 1)
+        self.open &= ~improved
+        stalled = (known & ~self.open & (t - self.since >= self.stall_s) & (distance_m > self.tolerance_m)
+                   & (self.held_steps >= 0.5 * np.maximum(self.steps, 1)))
+        for drone in np.nonzero(stalled)[0][: max(0, LISTED - len(self.episodes))]:
+            self.episodes.append({"drone": int(drone), "from_s": round(float(self.since[drone]), 6),
+                                  "distance_m": round(float(distance_m[drone]), 3)})
+        self.count += int(stalled.sum())
+        self.open |= stalled
+
+    def report(self) -> dict:
+        return {"stall_s": self.stall_s, "stalls": self.count, "stalled": self.episodes}
+
+
 def describe(report: dict, timing: dict | None = None) -> list[str]:
     """The report's lines for ``swarmshape check`` (``timing``: ``summary.json["safety_filter_ms"]``)."""
     if not report or report.get("mode") != "barrier":
@@ -93,6 +130,11 @@ def describe(report: dict, timing: dict | None = None) -> list[str]:
             lines.append(f"    t = {item['at_s']:.2f} s: {item['count']} drones infeasible, e.g. {item['drones'][:8]}")
         for item in report["violated"][:10]:
             lines.append(f"    t = {item['at_s']:.2f} s: violated pairs {item['pairs'][:5]}, walls {item['walls'][:5]}")
+    stalls = report.get("stalls")
+    if stalls is not None:
+        lines.append(f"  stalls (no progress to the slot for {stalls['stall_s']:g} s while the filter held it): "
+                     f"{stalls['stalls']}" + "".join(f"; drone {e['drone']} from t = {e['from_s']:.2f} s at "
+                                                      f"{e['distance_m']:.1f} m" for e in stalls["stalled"][:5]))
     if report["given_pair_count"] or report["given_wall_count"]:
         lines.append(f"  given at the start (not caused): {report['given_pair_count']} pairs closer than the barrier "
                      f"allows, {report['given_wall_count']} drones past a wall; the filter brakes them apart first")

@@ -32,7 +32,7 @@ import numpy as np
 
 from swarmshape.assignment import assign
 from swarmshape.model import Scenario, ScenarioError
-from swarmshape.safety import FilterLog, SafetyMonitor
+from swarmshape.safety import FilterLog, SafetyMonitor, StallWatch
 from swarmshape.sim import stages
 from swarmshape.sim.actuators import ActuatorLog, thrust_vector
 from swarmshape.sim.dynamics import Achieved, SwarmState, achieved_acceleration, step
@@ -80,6 +80,7 @@ class _RunState:
         self.guarded = False  # reactive layer on until a transition that failed CAPT's precondition settles
         self.filter_log = FilterLog(s.safety.filter, None if setup.barrier is None else setup.barrier.authority,
                                     setup.leader_accel_mps2, setup.control_period_s)
+        self.stalls = StallWatch(n, s.safety.stall_s, s.tolerance_m)
 
     def slots_held(self) -> np.ndarray:
         """(N,) each drone's slot of the formation, -1 for the leader, lost drones and spares."""
@@ -159,6 +160,7 @@ def _control_step(setup: Setup, run: _RunState, t: float):
     run.accel, step = stages.safety_filter(setup, t, run.fleet, run.guarded, accel, position, velocity)
     if step is not None:
         run.filter_log.add(t, step, time.perf_counter() - begin, first=run.filter_log.steps == 0)
+        run.stalls.update(t, np.linalg.norm(run.slot_now - position, axis=1), step.held)
 
 
 def simulate(scenario: Scenario, *, progress=None, recorder=None, record: str = "auto",
@@ -361,6 +363,14 @@ def _record(history, setup, run, t):
                    rotor_speed_max=run.actuators.rotor_speed_max)
 
 
+def _filter_report(run) -> dict:
+    """The safety filter's section of the summary, with its stalls when the barrier filter ran."""
+    report = run.filter_log.report()
+    if run.filter_log.authority is not None:
+        report["stalls"] = run.stalls.report()
+    return report
+
+
 def _check_finite(position, velocity, t):
     """Raise :class:`SimulationError` naming the first drone (its swarm index) with a non-finite state."""
     finite = np.isfinite(position).all(axis=1) & np.isfinite(velocity).all(axis=1)
@@ -393,7 +403,7 @@ def _result(setup, run, history, path_length, wall_start, error):
         assignment_solve_s=np.array(run.matching.solve_seconds), safety=safety,
         close_pairs=close_pairs, path_length_m=path_length,
         rotor_speed_max=arrays["rotor_speed_max"], actuators=run.actuators.report(),
-        safety_filter=run.filter_log.report(), safety_filter_ms=run.filter_log.timing(),
+        safety_filter=_filter_report(run), safety_filter_ms=run.filter_log.timing(),
         wall_time_s=time.perf_counter() - wall_start, completed=reason is None, stop_reason=reason,
         recording=str(history.path) if hasattr(history, "path") else None,
     )
