@@ -114,7 +114,7 @@ def test_matching_predicted_positions_ends_the_exact_ties_of_lines_along_the_hea
     """Experiment 2 with the cone: the paper's Step 1 (positions now vs slots one look-ahead ahead) ties
     exactly on the lines and keeps swapping settled drones; predicted positions settle."""
     overrides = ["duration_s=100.0", "safety.filter=none"]  # all 120 drones; direct flight, nothing between
-    paper = simulate(resolve_scenario("exp2", overrides)).summary()
+    paper = simulate(resolve_scenario("exp2", overrides + ["assignment.compare=paper"])).summary()
     predicted = simulate(resolve_scenario("exp2", overrides + ["assignment.compare=predicted"])).summary()
     assembled = predicted["phases"][-1]["assembled_s"]
     assert assembled is not None and paper["phases"][-1]["assembled_s"] is None

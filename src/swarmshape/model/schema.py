@@ -221,7 +221,9 @@ class SafetyConfig(_Model):
     #: Old spelling of ``filter = "reactive"`` (true) kept for existing files; ``filter`` wins when both are set
     reactive: bool = False
     #: How many neighbours a follower may have to brake for at once: each pair barrier counts on a_b/k of
-    #: its braking authority (swarmshape.safety.barrier). Larger: earlier braking, fewer conflicts in dense crowds
+    #: its braking authority (swarmshape.safety.barrier). Larger: earlier braking, fewer conflicts in dense
+    #: crowds, slower recoveries and more stalls (2: a drone between two others, a fast one closing on a pair
+    #: that is itself braking, still has authority left: Experiment 2's reconfiguration needs it)
     barrier_crowd: Annotated[float, Field(ge=1, le=64, allow_inf_nan=False)] = 1.0
     #: s: a follower the barrier filter holds back with no progress to its slot for this long is reported as stalled
     stall_s: Positive = 5.0
