@@ -20,7 +20,9 @@ from swarmshape.io.runs import load_run
 def run_dir(tmp_path_factory):
     out = tmp_path_factory.mktemp("exports") / "run"
     assert main(["run", "exp2", "--out", str(out), "--quiet", "--no-figures", "--set", "duration_s=6.0",
-                 "--set", "swarm.n_drones=20", "--set", "events=[{at_s=2.0, formation='lines'}]"]) == 0
+                 "--set", "swarm.n_drones=20", "--set", "events=[{at_s=2.0, formation='lines'}]",
+                 # the run these tests' figures were measured on (before the filter, the paper's comparison)
+                 "--set", "safety.filter=none", "--set", "assignment.compare=paper"]) == 0
     return out
 
 

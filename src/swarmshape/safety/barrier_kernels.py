@@ -11,6 +11,7 @@ from numba import njit
 
 __all__ = ["holds", "least_accels", "project_drones", "MAX_WORKING_ROWS"]
 
+TOLERANCE_M = 1e-9  # m: barriers hold to a nanometre (a drone resting on the floor, rounding in its velocity)
 MAX_WORKING_ROWS = 24  # a drone's working set; more half-spaces active at once are called infeasible
 _BISECTIONS = 60
 
@@ -19,17 +20,17 @@ _BISECTIONS = 60
 def holds(gap_m, rate_mps, accel_mps2, authority_mps2, margin_mps, period_s):
     """Whether a constant relative acceleration ``accel_mps2`` held for ``period_s`` keeps the
     one-dimensional gap ``gap_m + rate·τ + accel·τ²/2 >= 0`` on the whole period and ends inside
-    the braking set ``gap(T) >= (max(0, -rate(T)) + margin)² / (2·authority)``."""
-    if gap_m < 0.0:
+    the braking set ``gap(T) >= (max(0, -rate(T)) + margin)² / (2·authority)`` (to ``TOLERANCE_M``)."""
+    if gap_m < -TOLERANCE_M:
         return False
     end = gap_m + rate_mps * period_s + 0.5 * accel_mps2 * period_s * period_s
-    if end < 0.0:
+    if end < -TOLERANCE_M:
         return False
     if accel_mps2 > 0.0 and rate_mps < 0.0 and -rate_mps < accel_mps2 * period_s:
-        if gap_m - rate_mps * rate_mps / (2.0 * accel_mps2) < 0.0:  # the lowest point inside the period
+        if gap_m - rate_mps * rate_mps / (2.0 * accel_mps2) < -TOLERANCE_M:  # the lowest point inside the period
             return False
     closing = max(0.0, -(rate_mps + accel_mps2 * period_s)) + margin_mps
-    return end >= closing * closing / (2.0 * authority_mps2)
+    return end >= closing * closing / (2.0 * authority_mps2) - TOLERANCE_M
 
 
 @njit(cache=True)
