@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 
 from swarmshape.model import ScenarioError, scenario_from_dict
 from swarmshape.safety import Authority, BarrierFilter
-from swarmshape.safety.barrier_kernels import holds, least_accels
+from swarmshape.safety.barrier_kernels import TOLERANCE_M, holds, least_accels
 from swarmshape.sim.dynamics import ThrustCone
 
 G = 9.81
@@ -23,7 +23,7 @@ FENCE = 2.0  # m: the property test's fence, [-2, 32] m in x and y
 
 def test_braking_authority_follows_from_the_cone():
     slope = math.tan(TILT) * math.cos(math.pi / 16)
-    expected = min(G * math.sin(math.atan(slope)), G - F_MIN, LIMIT * math.cos(math.pi / 16))
+    expected = min(G * math.sin(math.atan(slope)), G - F_MIN, LIMIT)
     assert AUTHORITY.braking_mps2 == pytest.approx(expected) and AUTHORITY.braking_mps2 == pytest.approx(6.869, abs=1e-3)
     # every direction at a_b lies in the polytope, and the polytope lies in the real thrust cone
     rng = np.random.default_rng(0)
@@ -105,10 +105,11 @@ def test_one_hold_under_the_filter_keeps_every_barrier(seed, n, box, speed, nomi
     path = position + velocity * times + 0.5 * step.accel * times ** 2
     distance = np.linalg.norm(path[:, None] - path[:, :, None], axis=3)
     upper = np.triu_indices(n, 1)
-    assert distance[:, upper[0], upper[1]].min() >= D_S - 1e-9
-    assert path[:, :, 2].min() >= -1e-9
-    assert path[:, :, :2].min() >= -FENCE - 1e-9 and path[:, :, :2].max() <= FENCE + 30 + 1e-9
-    assert _barrier_min(path[-1], velocity + step.accel * HOLD, 0.0) >= -1e-9
+    slack = 2 * TOLERANCE_M  # the barriers hold to a nanometre, and rounding
+    assert distance[:, upper[0], upper[1]].min() >= D_S - slack
+    assert path[:, :, 2].min() >= -slack
+    assert path[:, :, :2].min() >= -FENCE - slack and path[:, :, :2].max() <= FENCE + 30 + slack
+    assert _barrier_min(path[-1], velocity + step.accel * HOLD, 0.0) >= -slack
 
 
 def test_each_drones_problem_is_solved_exactly():

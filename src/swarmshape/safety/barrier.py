@@ -7,12 +7,13 @@ Point masses ``p̈_i = a_i``; each control step every drone's command ``a_i`` is
 control period ``T`` (zero-order hold) and integrated exactly. A command inside the vehicle's
 reachable set flies unchanged; the filter keeps every command inside an inscribed polytope ``P``
 of that set (:class:`Authority`): the thrust cone's 16 facets ``|f_h| <= f_z·tan(tilt)·cos(π/16)``
-(``f = a + g ẑ``), ``f_min <= f_z <= f_max·cos(tilt)``, and a 16-sided prism of the control laws'
-own acceleration limit. Two numbers follow from ``P``:
+(``f = a + g ẑ``), ``f_min <= f_z <= F`` (``F`` the highest level at which every point is within
+``|f| <= f_max``), and a 16-sided prism around the control laws' own limit ``|a| <= a_lim``. Two numbers
+follow from ``P``:
 
 * the braking authority ``a_b``, the largest acceleration every drone can produce in *every*
   direction: the radius of the largest ball about 0 inside ``P``, i.e.
-  ``a_b = min(g·sin(tilt'), g − f_min, f_max·cos(tilt) − g, a_lim·cos(π/16))`` with
+  ``a_b = min(g·sin(tilt'), g − f_min, F − g, a_lim)`` with
   ``tan(tilt') = tan(tilt)·cos(π/16)`` (45°, f_min = 2 m/s²: 6.87 m/s²);
 * ``a_cap``, the largest ``|a|`` in ``P`` (a vertex), which bounds what a neighbour can do.
 
@@ -107,8 +108,10 @@ class Authority:
         prism = np.column_stack([horizontal, np.zeros(_SIDES)])
         rows = np.vstack([cone, prism, [[0, 0, -1.0], [0, 0, 1.0]]])
         down, up = min(g - min_specific_force_mps2, limit), min(top - g, limit)
-        bounds = np.concatenate([np.full(_SIDES, slope * g), np.full(_SIDES, limit * shrink), [down, up]])
-        braking = min(g * math.sin(math.atan(slope)), down, up, limit * shrink)
+        # the laws' limit: a 16-gon around the disc |a_h| <= a_lim (the laws cap |a| there: no law command is
+        # cut by it; it is not physical, the cone's facets are), and |a_z| <= a_lim
+        bounds = np.concatenate([np.full(_SIDES, slope * g), np.full(_SIDES, limit), [down, up]])
+        braking = min(g * math.sin(math.atan(slope)), down, up, limit)
         return cls(braking, up, down, _largest(rows, bounds), rows, bounds)
 
     @classmethod

@@ -24,6 +24,7 @@ class FilterLog:
         self.violated_steps = 0
         self.given_pairs, self.given_walls = set(), set()
         self.seconds = 0.0
+        self.proven_steps = 0  # steps a safe transition's own CAPT proof covered (the filter stood aside)
 
     def add(self, t: float, step, seconds: float = 0.0, first: bool = False) -> None:
         """One control step at ``t`` s; ``first``: the run's first step (violations there are given)."""
@@ -70,6 +71,7 @@ class FilterLog:
             "given_walls": sorted(self.given_walls)[:LISTED], "given_wall_count": len(self.given_walls),
             "violated_steps": self.violated_steps, "violated": self.violated,
             "changed_drone_steps": self.changed_drone_steps, "most_pair_constraints": self.most_pairs,
+            "capt_steps": self.proven_steps,
             "guarantee": self.infeasible_steps == 0 and self.violated_steps == 0,
         })
         return out
@@ -120,8 +122,10 @@ def describe(report: dict, timing: dict | None = None) -> list[str]:
     lines = [f"safety filter: barrier, a_b = {report['braking_authority_mps2']:.2f} m/s² in every direction, "
              f"floor {report['up_mps2']:.2f} m/s² up, leader within {report['leader_accel_mps2']:.2f} m/s², "
              f"{report['steps']} steps" + (f" ({timing['mean']:.2f} ms each)" if timing else "")]
+    capt = report.get("capt_steps", 0)
     if report["guarantee"]:
-        lines.append("  every step feasible: the barrier theorem holds for the whole run (swarmshape.safety.barrier)")
+        lines.append("  every step feasible: the barrier theorem holds for the whole run (swarmshape.safety.barrier)"
+                     + (f", CAPT's proof for the {capt} steps of safe transitions whose precondition held" if capt else ""))
     else:
         lines.append(f"  NO GUARANTEE: {report['infeasible_steps']} steps with an infeasible drone "
                      f"({report['infeasible_drone_steps']} drone-steps), {report['violated_steps']} steps began "

@@ -274,14 +274,17 @@ def leader_accel_bounds(plan, t: float, hold_s: float):
     return centre, radius + 1e-9
 
 
-def safety_filter(setup: Setup, t: float, fleet: Fleet, guarded: bool, accel: np.ndarray, position, velocity):
+def safety_filter(setup: Setup, t: float, fleet: Fleet, guarded: bool, accel: np.ndarray, position, velocity,
+                  proven: bool = False):
     """Safety stage (``safety.filter``): the barrier filter (:class:`~swarmshape.safety.BarrierFilter`:
     every flying follower's command changed as little as possible so that no pair, floor, ceiling or
     fence barrier breaks within the hold; the plan's leader and lost drones are obstacles), or the
-    reactive layer (k-d tree pairs) where asked for or while ``guarded``, or nothing.
+    reactive layer (k-d tree pairs) where asked for or while ``guarded``, or nothing. While a safe
+    transition whose CAPT precondition holds flies (``proven``), its own proof covers the step and the
+    barrier stays out of it (its braking distances would pull drones off CAPT's references).
     Returns ``(accel (N, 3) m/s² world, FilterStep or None)``."""
     s = setup.scenario
-    if setup.barrier is not None:
+    if setup.barrier is not None and not proven:
         movable = fleet.alive.copy()
         centre = np.zeros((movable.size, 3))
         centre[~fleet.alive, 2] = -GRAVITY_MPS2  # lost drones fall (within g of it: landing, at rest)
@@ -291,7 +294,7 @@ def safety_filter(setup: Setup, t: float, fleet: Fleet, guarded: bool, accel: np
             centre[fleet.leader], spread[fleet.leader] = leader_accel_bounds(setup.plan, t, setup.control_period_s)
         step = setup.barrier.apply(position, velocity, accel, movable, centre, spread)
         return step.accel, step
-    if not (s.safety.filter == "reactive" or guarded):
+    if proven or not (s.safety.filter == "reactive" or guarded):
         return accel, None
     flying = np.nonzero(fleet.alive)[0]
     if flying.size > 1:
