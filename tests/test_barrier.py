@@ -3,6 +3,7 @@ thrust cone, its one-hold theorem holds on states drawn at the barriers' edge, e
 solved exactly (against Clarabel), and in a run it keeps drones apart where no filter does not."""
 
 import math
+import re
 
 import numpy as np
 import pytest
@@ -14,9 +15,9 @@ from swarmshape.safety import Authority, BarrierFilter
 from swarmshape.safety.barrier_kernels import TOLERANCE_M, holds, least_accels
 from swarmshape.sim.dynamics import ThrustCone
 
-G = 9.81
+G = 9.80665  # the simulator's
 TILT, F_MIN, F_MAX, LIMIT = math.radians(45.0), 2.0, 360.0, 7.81
-AUTHORITY = Authority.from_cone(TILT, F_MIN, F_MAX, LIMIT)
+AUTHORITY = Authority.from_cone(TILT, F_MIN, F_MAX, LIMIT, G)
 D_S, HOLD = 5.0, 0.05
 FENCE = 2.0  # m: the property test's fence, [-2, 32] m in x and y
 
@@ -24,7 +25,7 @@ FENCE = 2.0  # m: the property test's fence, [-2, 32] m in x and y
 def test_braking_authority_follows_from_the_cone():
     slope = math.tan(TILT) * math.cos(math.pi / 16)
     expected = min(G * math.sin(math.atan(slope)), G - F_MIN, LIMIT)
-    assert AUTHORITY.braking_mps2 == pytest.approx(expected) and AUTHORITY.braking_mps2 == pytest.approx(6.869, abs=1e-3)
+    assert AUTHORITY.braking_mps2 == pytest.approx(expected) and AUTHORITY.braking_mps2 == pytest.approx(6.867, abs=1e-3)
     # every direction at a_b lies in the polytope, and the polytope lies in the real thrust cone
     rng = np.random.default_rng(0)
     directions = rng.standard_normal((5000, 3))
@@ -207,6 +208,7 @@ def test_a_crowd_beyond_the_filters_count_is_reported_not_hidden():
     ({"min_altitude_m": 100.0, "max_altitude_m": 50.0}, "min_altitude_m: the floor 100 m must be below the ceiling"),
     ({"geofence_m": [10.0, 0.0, 0.0, 5.0]}, "geofence_m: must be [x_min, x_max, y_min, y_max]"),
     ({"filter": "barriers"}, "filter"),
+    ({"max_altitude_m": 1.0}, "safety.max_altitude_m: the ceiling 1 m is below the leader's start_m (z = 5000 m)"),
     ({"geofence_m": [-100.0, 100.0, -100.0, 100.0]}, "safety.geofence_m: [-100.0, 100.0, -100.0, 100.0] does not contain the leader's target_m"),
 ])
 def test_bad_safety_settings_are_one_line(safety, message):
@@ -214,7 +216,7 @@ def test_bad_safety_settings_are_one_line(safety, message):
 
     data = resolve_scenario("exp1").model_dump()
     data["safety"].update(safety)
-    with pytest.raises(ScenarioError, match=message.replace("[", r"\[").replace("]", r"\]")) as error:
+    with pytest.raises(ScenarioError, match=re.escape(message)) as error:
         scenario_from_dict(data)
     assert "\n" not in str(error.value)
 

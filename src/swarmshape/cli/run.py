@@ -131,7 +131,12 @@ def run(args) -> int:
             print(f"swarmshape: {args.scenario}: {problem}", file=sys.stderr)
         return 2
     out = args.out or Path("runs") / scenario.name
-    for note in vehicle_notes(scenario):
+    try:
+        notes = vehicle_notes(scenario)
+    except ValueError as error:  # a vehicle the safety filter cannot plan with: bad input, nothing simulated
+        print(f"swarmshape: {args.scenario}: {error}", file=sys.stderr)
+        return 2
+    for note in notes:
         print(f"swarmshape: {args.scenario}: note: {note}", file=sys.stderr)
     bar = None if args.quiet else _progress_bar(scenario)
     progress = None if bar is None else (lambda done, total: bar.update(done - bar.n))

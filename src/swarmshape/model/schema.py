@@ -319,6 +319,14 @@ class Scenario(_Model):
 
     @model_validator(mode="after")
     def _cross_checks(self):
+        for name in ("start_m", "target_m"):
+            z = getattr(self.leader, name)[2]
+            if self.safety.min_altitude_m is not None and z < self.safety.min_altitude_m:
+                raise ValueError(f"safety.min_altitude_m: the floor {self.safety.min_altitude_m:g} m is above the "
+                                 f"leader's {name} (z = {z:g} m)")
+            if self.safety.max_altitude_m is not None and z > self.safety.max_altitude_m:
+                raise ValueError(f"safety.max_altitude_m: the ceiling {self.safety.max_altitude_m:g} m is below the "
+                                 f"leader's {name} (z = {z:g} m)")
         fence = self.safety.geofence_m
         if fence is not None:
             for name in ("start_m", "target_m"):

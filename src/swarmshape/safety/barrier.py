@@ -69,7 +69,7 @@ from swarmshape.safety.barrier_kernels import least_accels, project_drones
 
 __all__ = ["Authority", "BarrierFilter", "FilterStep", "GRAVITY_MPS2", "pair_margin"]
 
-GRAVITY_MPS2 = 9.81
+GRAVITY_MPS2 = 9.80665  # m/s², the simulator's (swarmshape.model.GRAVITY_MPS2)
 _SIDES = 16
 NEGOTIATION_ROUNDS = 4  # rounds in which stuck drones hand their part of a pair to a neighbour
 
@@ -97,11 +97,13 @@ class Authority:
         # the top f_z <= F: every point of the polytope there (radius at most min(F·tan(tilt), a_lim)) has |f| <= f_max
         f_max, limit = max_specific_force_mps2, accel_limit_mps2
         top = f_max * math.cos(max_tilt_rad)
-        if f_max > limit and math.sqrt(f_max ** 2 - limit ** 2) * math.tan(max_tilt_rad) > limit:
-            top = max(top, math.sqrt(f_max ** 2 - limit ** 2))
+        widest = limit / math.cos(math.pi / _SIDES)  # the laws' 16-gon reaches this far at its corners
+        if f_max > widest and math.sqrt(f_max ** 2 - widest ** 2) * math.tan(max_tilt_rad) > widest:
+            top = max(top, math.sqrt(f_max ** 2 - widest ** 2))
         if not (min_specific_force_mps2 < g < top):
-            raise ValueError(f"vehicle: within the thrust cone the rotors give f_max = {f_max:.3g} m/s², too little "
-                             f"above g to brake upwards (safety.filter = \"barrier\" needs f_min < g < {top:.3g})")
+            raise ValueError(f"vehicle.max_rotor_speed_radps: the rotors' f_max = {f_max:.5g} m/s² leaves no upward "
+                             f"braking inside the {math.degrees(max_tilt_rad):g}° cone (safety.filter = \"barrier\" "
+                             f"needs f_min < g = {g:.5g} < {top:.5g} m/s²): faster rotors, or safety.filter = \"none\"")
         angles = 2 * np.pi * np.arange(_SIDES) / _SIDES
         horizontal = np.column_stack([np.cos(angles), np.sin(angles)])
         cone = np.column_stack([horizontal, np.full(_SIDES, -slope)])  # c·a_h − slope·a_z <= slope·g
@@ -289,11 +291,12 @@ class BarrierFilter:
         pushing = ~both & np.isfinite(least) & (least - along > 0)
         pinned[np.where(movable[i], i, j)[pushing]] = True
         pinned[walled] = True
-        hampered = both & (pinned[i] | pinned[j])
-        if hampered.any():
-            least[hampered] = least_accels(gap_m[hampered], rate[hampered], np.full(int(hampered.sum()), b),
-                                           margin[hampered], lowest[hampered], highest[hampered], self.period_s)
-        given = np.isinf(least) & (least > 0)
+        given = np.isinf(least) & (least > 0)  # outside its barrier already: full braking (below), reported
+        hampered = both & (pinned[i] | pinned[j]) & ~given
+        if hampered.any():  # A = the free drone's own part a_b/k; outside that tighter set: full braking, not reported
+            alone = least_accels(gap_m[hampered], rate[hampered], np.full(int(hampered.sum()), b_pair),
+                                 margin[hampered], lowest[hampered], highest[hampered], self.period_s)
+            least[hampered] = np.where(np.isposinf(alone), np.maximum(least[hampered], 2 * b), alone)
         least = np.where(given, np.where(both, 2 * b, b + along), least)  # full braking: the most it can do
         built = np.isfinite(least)
         i, j, axis, least, both, along = i[built], j[built], axis[built], least[built], both[built], along[built]

@@ -23,6 +23,7 @@ class FilterLog:
         self.infeasible, self.violated = [], []
         self.violated_steps = 0
         self.given_pairs, self.given_walls = set(), set()
+        self.still_pairs, self.still_walls = set(), set()  # given ones not yet recovered
         self.seconds = 0.0
         self.proven_steps = 0  # steps a safe transition's own CAPT proof covered (the filter stood aside)
 
@@ -38,13 +39,19 @@ class FilterLog:
             if len(self.infeasible) < LISTED:
                 self.infeasible.append({"at_s": round(float(t), 6), "drones": step.infeasible[:20].tolist(),
                                         "count": int(step.infeasible.size)})
-        if step.given_pairs.size or step.given_walls.size:
-            if first:
-                self.given_pairs.update(map(tuple, step.given_pairs.tolist()))
-                self.given_walls.update(step.given_walls.tolist())
-                return
-            pairs = [p for p in map(tuple, step.given_pairs.tolist()) if p not in self.given_pairs]
-            walls = [w for w in step.given_walls.tolist() if w not in self.given_walls]
+        violated_pairs = set(map(tuple, step.given_pairs.tolist()))
+        violated_walls = set(step.given_walls.tolist())
+        if first:
+            self.given_pairs.update(violated_pairs)
+            self.given_walls.update(violated_walls)
+            self.still_pairs, self.still_walls = set(violated_pairs), set(violated_walls)
+            return
+        # a barrier given at the start stays excused while it is still being recovered, not after
+        self.still_pairs &= violated_pairs
+        self.still_walls &= violated_walls
+        if violated_pairs or violated_walls:
+            pairs = sorted(violated_pairs - self.still_pairs)
+            walls = sorted(violated_walls - self.still_walls)
             if pairs or walls:
                 self.violated_steps += 1
                 if len(self.violated) < LISTED:

@@ -158,11 +158,12 @@ def _control_step(setup: Setup, run: _RunState, t: float):
                                        sensed.followers, s.tolerance_m)
     begin = time.perf_counter()
     proven = run.transition is not None and run.transition.precondition_holds
-    run.accel, step = stages.safety_filter(setup, t, run.fleet, run.guarded, accel, position, velocity, proven)
+    run.accel, step = stages.safety_filter(setup, t, run.fleet, run.guarded, accel, position, velocity, proven,
+                                           run.ground_z_m)
     if proven and setup.barrier is not None:
         run.filter_log.proven_steps += 1
     if step is not None:
-        run.filter_log.add(t, step, time.perf_counter() - begin, first=run.filter_log.steps == 0)
+        run.filter_log.add(t, step, time.perf_counter() - begin, first=t <= 0.0)
         run.stalls.update(t, np.linalg.norm(run.slot_now - position, axis=1), step.held)
 
 

@@ -26,7 +26,7 @@ from swarmshape.sim.setup import Setup, formation_yaw
 
 __all__ = ["Fleet", "Faults", "Sensed", "Targets", "Reference", "apply_faults", "leader_truth", "sense",
            "choose_formation", "plan_transition", "lookahead_slots", "transition_reference", "slot_reference",
-           "control_law", "still_guarded", "safety_filter", "leader_accel_bounds", "tracking_error", "matched_positions"]
+           "control_law", "still_guarded", "safety_filter", "leader_accel_bounds", "lost_accel_bounds", "tracking_error", "matched_positions"]
 
 _TIME_SLACK_S = 1e-9  # an event scheduled at t happens at the control step at t despite rounding
 
@@ -260,6 +260,18 @@ def still_guarded(guarded: bool, in_transition: bool, slot_now, position, follow
     return not bool(np.nanmax(error, initial=0.0) <= tolerance_m)
 
 
+def lost_accel_bounds(position, velocity, setup: Setup, ground_z_m: float):
+    """``(centre (L, 3), radius (L,))`` m/s², world: the ball the filter takes each lost drone's
+    acceleration in over the next hold: within g of −g (falling freely, or at rest on the ground).
+    Not covered: the step in which one touches down (:func:`~swarmshape.sim.faults.fall` stops it
+    within one integration step, an impulse of ``2·|v_z|/dt``); bounding it as an acceleration would
+    make every drone within hundreds of metres of a landing one brake, so a follower right above a
+    touchdown point is outside the theorem (the monitor still checks it)."""
+    centre = np.zeros((position.shape[0], 3))
+    centre[:, 2] = -GRAVITY_MPS2
+    return centre, np.full(position.shape[0], GRAVITY_MPS2)
+
+
 def leader_accel_bounds(plan, t: float, hold_s: float):
     """``(centre (3,), radius)`` m/s², world: a ball holding the plan's acceleration over ``[t, t + hold_s]``
     (the cubic's acceleration is linear in time before arrival and 0 after: both ends, and 0 when
@@ -267,7 +279,7 @@ def leader_accel_bounds(plan, t: float, hold_s: float):
     start, end = plan.state(t)[2], plan.state(t + hold_s)[2]
     centre = 0.5 * (start + end)
     radius = 0.5 * float(np.linalg.norm(end - start))
-    if t < plan.arrival_s < t + hold_s:
+    if t < plan.arrival_s <= t + hold_s:  # the plan's state at arrival is already the level flight's (a = 0)
         before = plan.state(plan.arrival_s * (1 - 1e-12))[2]
         centre = start
         radius = max(float(np.linalg.norm(before - start)), float(np.linalg.norm(start)))
@@ -275,7 +287,7 @@ def leader_accel_bounds(plan, t: float, hold_s: float):
 
 
 def safety_filter(setup: Setup, t: float, fleet: Fleet, guarded: bool, accel: np.ndarray, position, velocity,
-                  proven: bool = False):
+                  proven: bool = False, ground_z_m: float = 0.0):
     """Safety stage (``safety.filter``): the barrier filter (:class:`~swarmshape.safety.BarrierFilter`:
     every flying follower's command changed as little as possible so that no pair, floor, ceiling or
     fence barrier breaks within the hold; the plan's leader and lost drones are obstacles), or the
@@ -287,8 +299,9 @@ def safety_filter(setup: Setup, t: float, fleet: Fleet, guarded: bool, accel: np
     if setup.barrier is not None and not proven:
         movable = fleet.alive.copy()
         centre = np.zeros((movable.size, 3))
-        centre[~fleet.alive, 2] = -GRAVITY_MPS2  # lost drones fall (within g of it: landing, at rest)
-        spread = np.where(fleet.alive, 0.0, GRAVITY_MPS2)
+        spread = np.zeros(movable.size)
+        lost = ~fleet.alive
+        centre[lost], spread[lost] = lost_accel_bounds(position[lost], velocity[lost], setup, ground_z_m)
         if fleet.leader >= 0 and fleet.leader_kinematic:
             movable[fleet.leader] = False
             centre[fleet.leader], spread[fleet.leader] = leader_accel_bounds(setup.plan, t, setup.control_period_s)
