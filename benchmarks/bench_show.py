@@ -71,8 +71,10 @@ def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--drones", type=int, default=16000)
     parser.add_argument("--out", type=Path, default=Path("runs/bench-show"))
+    parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                        help="a scenario override (e.g. safety.filter=none: the README's figures before the filter)")
     args = parser.parse_args(argv)
-    scenario = resolve_scenario("show16k", _overrides(args.drones))
+    scenario = resolve_scenario("show16k", _overrides(args.drones) + args.overrides)
     _instrument()
     result = simulation.simulate(scenario, recorder=lambda frames, n: StreamRecorder(args.out / "trajectories.h5", frames, n))
     started = time.perf_counter()

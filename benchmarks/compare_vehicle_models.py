@@ -25,9 +25,9 @@ MODELS = {"paper": ["dynamics.thrust_cone=false"], "cone": [],
           "quadrotor+drag": ["dynamics.model=quadrotor"]}
 
 
-def row(scenario_name: str, model: str) -> str | None:
+def row(scenario_name: str, model: str, extra=()) -> str | None:
     try:
-        scenario = resolve_scenario(scenario_name, MODELS[model])
+        scenario = resolve_scenario(scenario_name, MODELS[model] + list(extra))
     except ScenarioError as error:
         print(f"skipped {scenario_name} / {model}: {error}")
         return None
@@ -45,12 +45,14 @@ def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--scenarios", nargs="+", default=["exp1", "exp2"])
     parser.add_argument("--models", nargs="+", choices=list(MODELS), default=list(MODELS))
+    parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                        help="an override for every run (e.g. safety.filter=none: the README's table before the filter)")
     args = parser.parse_args(argv)
     lines = ["| scenario | model | follower 1 convergence x / y / z s | assembled (last phase) | closest approach "
              "| max tilt | commands cut | wall |", "|---|---|---|---|---|---|---|---|"]
     for scenario_name in args.scenarios:
         for model in args.models:
-            line = row(scenario_name, model)
+            line = row(scenario_name, model, args.overrides)
             if line is not None:
                 lines.append(line)
                 print(line, flush=True)
