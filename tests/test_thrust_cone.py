@@ -34,6 +34,10 @@ def test_every_flown_acceleration_lies_in_the_cone(coned):
 
 
 def test_commanded_and_flown_are_both_recorded_and_the_cut_is_counted(coned):
+    # the barrier filter keeps every command inside the cone: nothing is cut
+    filtered = np.linalg.norm(np.asarray(coned.accel)[:, 1:] - np.asarray(coned.accel_achieved)[:, 1:], axis=-1)
+    assert filtered.max() <= 1e-9 and coned.actuators["cut_drone_steps"] == 0
+    coned = simulate(resolve_scenario("exp1", SHORT + ["safety.filter=none"]))  # the law's commands, unfiltered
     command, flown = np.asarray(coned.accel)[:, 1:], np.asarray(coned.accel_achieved)[:, 1:]
     cut = np.linalg.norm(command - flown, axis=-1)
     assert (cut > 1e-9).any()  # Experiment 1's assembly asks for more than 45 degrees of tilt
@@ -92,7 +96,7 @@ def test_an_a_max_beyond_the_cone_is_said_once(tmp_path, capsys):
     assert vehicle_notes(resolve_scenario("exp1", ["vehicle.max_accel_mps2=5", "leader.max_accel_mps2=5",
                                                    "safety.filter=none"])) == []
     fast = vehicle_notes(resolve_scenario("exp1", ["vehicle.max_accel_mps2=5", "leader.max_accel_mps2=5"]))
-    assert len(fast) == 1 and "not below the followers' braking authority a_b = 4.90 m/s²" in fast[0]
+    assert len(fast) == 1 and "not below the followers' braking authority a_b = 5.00 m/s²" in fast[0]
     assert vehicle_notes(resolve_scenario("show16k")) == []
     drag = vehicle_notes(resolve_scenario("exp2", ["dynamics.model=quadrotor"]))
     assert len(drag) == 3 and "about 33 m/s" in drag[2] and "200 m/s" in drag[2]  # g tan 45° / 0.3
