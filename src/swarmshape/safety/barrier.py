@@ -59,6 +59,7 @@ closer than ``D_s``) cannot be held; they get full braking and are recorded as *
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass
 
@@ -134,18 +135,12 @@ class Authority:
 
 def _largest(rows, bounds) -> float:
     """The largest ``|a|`` over the polytope: at a vertex (every triple of planes, kept if inside)."""
-    best = 0.0
-    k = rows.shape[0]
-    for a in range(k):
-        for b in range(a + 1, k):
-            for c in range(b + 1, k):
-                m = rows[[a, b, c]]
-                if abs(np.linalg.det(m)) < 1e-9:
-                    continue
-                point = np.linalg.solve(m, bounds[[a, b, c]])
-                if (rows @ point <= bounds + 1e-7).all():
-                    best = max(best, float(np.linalg.norm(point)))
-    return best
+    triples = np.array(list(itertools.combinations(range(rows.shape[0]), 3)))
+    matrices = rows[triples]
+    regular = np.abs(np.linalg.det(matrices)) >= 1e-9
+    points = np.linalg.solve(matrices[regular], bounds[triples[regular]][..., None])[..., 0]
+    inside = (points @ rows.T <= bounds + 1e-7).all(axis=1)
+    return float(np.linalg.norm(points[inside], axis=1).max(initial=0.0))
 
 
 def pair_margin(across_mps2: float, period_s: float, safety_distance_m: float) -> float:
