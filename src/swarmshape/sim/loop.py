@@ -158,8 +158,7 @@ def _control_step(setup: Setup, run: _RunState, t: float):
                                        sensed.followers, s.tolerance_m)
     begin = time.perf_counter()
     proven = run.transition is not None and run.transition.precondition_holds
-    run.accel, step = stages.safety_filter(setup, t, run.fleet, run.guarded, accel, position, velocity, proven,
-                                           run.ground_z_m)
+    run.accel, step = stages.safety_filter(setup, t, run.fleet, run.guarded, accel, position, velocity, proven)
     if proven and setup.barrier is not None:
         run.filter_log.proven_steps += 1
     if step is not None:

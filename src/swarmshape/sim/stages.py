@@ -260,16 +260,16 @@ def still_guarded(guarded: bool, in_transition: bool, slot_now, position, follow
     return not bool(np.nanmax(error, initial=0.0) <= tolerance_m)
 
 
-def lost_accel_bounds(position, velocity, setup: Setup, ground_z_m: float):
-    """``(centre (L, 3), radius (L,))`` m/s², world: the ball the filter takes each lost drone's
-    acceleration in over the next hold: within g of −g (falling freely, or at rest on the ground).
-    Not covered: the step in which one touches down (:func:`~swarmshape.sim.faults.fall` stops it
-    within one integration step, an impulse of ``2·|v_z|/dt``); bounding it as an acceleration would
+def lost_accel_bounds(count: int):
+    """``(centre (L, 3), radius (L,))`` m/s², world: the ball the filter takes each of ``count`` lost
+    drones' acceleration in over the next hold: within g of −g (falling freely, or at rest on the
+    ground). Not covered: the step in which one touches down (:func:`~swarmshape.sim.faults.fall` stops
+    it within one integration step, an impulse of ``2·|v_z|/dt``); bounding it as an acceleration would
     make every drone within hundreds of metres of a landing one brake, so a follower right above a
     touchdown point is outside the theorem (the monitor still checks it)."""
-    centre = np.zeros((position.shape[0], 3))
+    centre = np.zeros((count, 3))
     centre[:, 2] = -GRAVITY_MPS2
-    return centre, np.full(position.shape[0], GRAVITY_MPS2)
+    return centre, np.full(count, GRAVITY_MPS2)
 
 
 def leader_accel_bounds(plan, t: float, hold_s: float):
@@ -287,7 +287,7 @@ def leader_accel_bounds(plan, t: float, hold_s: float):
 
 
 def safety_filter(setup: Setup, t: float, fleet: Fleet, guarded: bool, accel: np.ndarray, position, velocity,
-                  proven: bool = False, ground_z_m: float = 0.0):
+                  proven: bool = False):
     """Safety stage (``safety.filter``): the barrier filter (:class:`~swarmshape.safety.BarrierFilter`:
     every flying follower's command changed as little as possible so that no pair, floor, ceiling or
     fence barrier breaks within the hold; the plan's leader and lost drones are obstacles), or the
@@ -301,7 +301,7 @@ def safety_filter(setup: Setup, t: float, fleet: Fleet, guarded: bool, accel: np
         centre = np.zeros((movable.size, 3))
         spread = np.zeros(movable.size)
         lost = ~fleet.alive
-        centre[lost], spread[lost] = lost_accel_bounds(position[lost], velocity[lost], setup, ground_z_m)
+        centre[lost], spread[lost] = lost_accel_bounds(int(lost.sum()))
         if fleet.leader >= 0 and fleet.leader_kinematic:
             movable[fleet.leader] = False
             centre[fleet.leader], spread[fleet.leader] = leader_accel_bounds(setup.plan, t, setup.control_period_s)
