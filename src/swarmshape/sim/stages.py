@@ -296,7 +296,9 @@ def safety_filter(setup: Setup, t: float, fleet: Fleet, guarded: bool, accel: np
     barrier stays out of it (its braking distances would pull drones off CAPT's references).
     Returns ``(accel (N, 3) m/s² world, FilterStep or None)``."""
     s = setup.scenario
-    if setup.barrier is not None and not proven:
+    if setup.barrier is not None:
+        if proven:
+            return accel, None
         movable = fleet.alive.copy()
         centre = np.zeros((movable.size, 3))
         spread = np.zeros(movable.size)
@@ -307,7 +309,7 @@ def safety_filter(setup: Setup, t: float, fleet: Fleet, guarded: bool, accel: np
             centre[fleet.leader], spread[fleet.leader] = leader_accel_bounds(setup.plan, t, setup.control_period_s)
         step = setup.barrier.apply(position, velocity, accel, movable, centre, spread)
         return step.accel, step
-    if proven or not (s.safety.filter == "reactive" or guarded):
+    if not (s.safety.filter == "reactive" or guarded):
         return accel, None
     flying = np.nonzero(fleet.alive)[0]
     if flying.size > 1:
