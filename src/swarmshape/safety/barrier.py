@@ -64,9 +64,8 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial import cKDTree
-
 from swarmshape.safety.barrier_kernels import least_accels, project_drones
+from swarmshape.safety.pair_search import PairSearch
 
 __all__ = ["Authority", "BarrierFilter", "FilterStep", "GRAVITY_MPS2", "pair_margin"]
 
@@ -210,82 +209,33 @@ class BarrierFilter:
         return walls, (*pairs.rows(pairs.share_i, pairs.share_j), pairs.given)
 
     # -- constraints ------------------------------------------------------------------------------
-    def _radius(self, speed_mps: float, across_mps2: float, authority_mps2: float) -> float:
-        """Beyond this distance (m) a pair closing at most at ``speed_mps``, with relative acceleration
-        at most ``across_mps2``, cannot come inside ``D_s`` or leave ``h >= 0`` (authority ``A``) in one hold."""
-        hold = self.period_s
-        margin = pair_margin(across_mps2, hold, self.safety_distance_m)
-        return (self.safety_distance_m + speed_mps * hold + 0.5 * across_mps2 * hold ** 2
-                + (speed_mps + across_mps2 * hold + margin) ** 2 / (2 * authority_mps2) + 1e-6)
-
-    def _candidate_pairs(self, position, velocity, movable, cap):
-        """(P, 2) pairs ``i < j`` that may need a constraint. A pair closes at most at ``s_i + s_j``
-        (``s`` each drone's speed about the mean): pairs of drones up to the 99th percentile ``s_q``
-        within the radius for ``2·s_q``, each faster drone's within its radius for ``s_i + max s``,
-        and each obstacle's within its own (weaker authority, its own acceleration bound)."""
-        b = self.authority.braking_mps2 / self.crowd
-        across = 2 * self.authority.largest_mps2
-        speed = np.linalg.norm(velocity - velocity.mean(axis=0), axis=1)
-        typical, fastest = float(np.quantile(speed, 0.99)), float(speed.max())
-        tree = cKDTree(position, balanced_tree=False, compact_nodes=False)  # built every step: the quick build
-        found = [tree.query_pairs(self._radius(2 * typical, across, 2 * b), output_type="ndarray").reshape(-1, 2)]
-        fast = np.nonzero((speed > typical) & movable)[0]
-        if fast.size:
-            radii = self._radius(speed[fast] + fastest, across, 2 * b)
-            found.append(_ball_pairs(tree, position, fast, radii))
-        obstacles = np.nonzero(~movable)[0]
-        if obstacles.size:
-            radii = self._radius(speed[obstacles] + fastest, self.authority.largest_mps2 + cap[obstacles],
-                                 np.maximum(b - cap[obstacles], 0.1 * b))
-            found.append(_ball_pairs(tree, position, obstacles, radii))
-        if len(found) == 1:
-            return found[0]
-        pairs = np.vstack(found)
-        key = np.unique(pairs[:, 0] * position.shape[0] + pairs[:, 1])  # each pair once
-        return np.column_stack([key // position.shape[0], key % position.shape[0]])
-
     def _pair_rows(self, position, velocity, movable, cap, centre, spread, walled):
-        """Every pair constraint with each drone's share of it (:class:`_Pairs`)."""
+        """Every pair constraint with each drone's share of it (:class:`_Pairs`). The obstacles' pairs
+        come first: they say which drones are pinned, and so how the drones' own pairs are searched."""
         none, nothing = np.zeros(0, np.int64), np.zeros(0)
         empty = _Pairs(none, none, np.zeros((0, 3)), none.astype(bool), none.astype(bool), none.astype(bool), nothing,
                        nothing, nothing, np.zeros((0, 2), np.int64))
         if position.shape[0] < 2:
             return empty
-        pairs = self._candidate_pairs(position, velocity, movable, cap)
-        if pairs.size == 0:
-            return empty
-        i, j = pairs[:, 0], pairs[:, 1]
-        keep = movable[i] | movable[j]
-        i, j = i[keep], j[keep]
-        gap = position[j] - position[i]
-        distance = np.maximum(np.linalg.norm(gap, axis=1), 1e-12)
-        axis = gap / distance[:, None]
-        rate = np.einsum("ij,ij->i", velocity[j] - velocity[i], axis)
-        both = movable[i] & movable[j]
-        # an obstacle's least push along the axis (towards the movable drone counts against it):
-        # j obstacle: nᵀa_j >= nᵀc_j − ρ_j; i obstacle: −nᵀa_i >= −nᵀc_i − ρ_i
-        along = np.where(movable[i], np.einsum("ij,ij->i", centre[j], axis) - spread[j],
-                         -np.einsum("ij,ij->i", centre[i], axis) - spread[i])
-        along = np.where(both, 0.0, along)
-        own = self.authority.largest_mps2
-        b = self.authority.braking_mps2
-        other = np.where(movable[i], cap[j], cap[i])
-        # A drone near several others brakes for all of them with one command: each pair counts on
-        # a_b/k of it, k = ``crowd`` fixed for the run (a k changing with the state would move the safe set).
+        own, b = self.authority.largest_mps2, self.authority.braking_mps2
         b_pair = b / self.crowd
-        authority = np.where(both, 2 * b_pair, np.maximum(b_pair - other, 0.1 * b_pair))
-        lowest = np.where(both, -2 * own, -own + along)
-        highest = np.where(both, 2 * own, own + along)
-        margin = pair_margin(cap[i] + cap[j], self.period_s, self.safety_distance_m)
-        gap_m = distance - self.safety_distance_m
-        least = least_accels(gap_m, rate, authority, margin, lowest, highest, self.period_s)
+        search = PairSearch.build(position, velocity, movable)
+        against = search.obstacle_pairs(cap, own, b_pair, self.safety_distance_m, self.period_s)
         # A drone that must push away from an obstacle or a wall this step ("pinned") cannot also brake
-        # for a neighbour: a pair with a pinned drone is held as if only the other one braked (A = a_b),
+        # for a neighbour: a pair with a pinned drone is held as if only the other one braked (A = a_b/k),
         # and that one takes the whole pair (below), so it gives way in time.
         pinned = np.zeros(movable.size, dtype=bool)
-        pushing = ~both & np.isfinite(least) & (least - along > 0)
-        pinned[np.where(movable[i], i, j)[pushing]] = True
         pinned[walled] = True
+        if against.size:
+            i, j, *_, along, least = self._least(position, velocity, movable, cap, centre, spread, against)
+            pushing = np.isfinite(least) & (least - along > 0)
+            pinned[np.where(movable[i], i, j)[pushing]] = True
+        among = search.drone_pairs(pinned, own, b_pair, self.safety_distance_m, self.period_s)
+        pairs = np.vstack([against, among])
+        if pairs.size == 0:
+            return empty
+        i, j, gap_m, rate, axis, both, lowest, highest, margin, along, least = self._least(
+            position, velocity, movable, cap, centre, spread, pairs)
         given = np.isinf(least) & (least > 0)  # outside its barrier already: full braking (below), reported
         hampered = both & (pinned[i] | pinned[j]) & ~given
         if hampered.any():  # A = the free drone's own part a_b/k; outside that tighter set: full braking, not reported
@@ -300,8 +250,36 @@ class BarrierFilter:
         share_i = np.where(both, np.where(pinned[i] == pinned[j], 0.5, np.where(pinned[i], 0.0, 1.0)) * least,
                            least - along)
         share_j = np.where(both, least - np.where(both, share_i, 0.0), least - along)
-        given_pairs = np.column_stack([pairs[keep][given, 0], pairs[keep][given, 1]]).astype(np.int64)
+        given_pairs = pairs[given].astype(np.int64)
         return _Pairs(i, j, axis, movable[i], movable[j], both, share_i, share_j, least, given_pairs)
+
+    def _least(self, position, velocity, movable, cap, centre, spread, pairs):
+        """Per pair (P, 2) of at least one movable drone: ``(i, j, gap_m, rate, axis, both, lowest,
+        highest, margin, along, least)``, ``least`` the pair's ``u_min`` at ``A = 2·a_b/k`` between two
+        drones (−inf: no constraint, +inf: not even full braking holds it)."""
+        i, j = pairs[:, 0], pairs[:, 1]
+        gap = position[j] - position[i]
+        distance = np.maximum(np.linalg.norm(gap, axis=1), 1e-12)
+        axis = gap / distance[:, None]
+        rate = np.einsum("ij,ij->i", velocity[j] - velocity[i], axis)
+        both = movable[i] & movable[j]
+        # an obstacle's least push along the axis (towards the movable drone counts against it):
+        # j obstacle: nᵀa_j >= nᵀc_j − ρ_j; i obstacle: −nᵀa_i >= −nᵀc_i − ρ_i
+        along = np.where(movable[i], np.einsum("ij,ij->i", centre[j], axis) - spread[j],
+                         -np.einsum("ij,ij->i", centre[i], axis) - spread[i])
+        along = np.where(both, 0.0, along)
+        own = self.authority.largest_mps2
+        other = np.where(movable[i], cap[j], cap[i])
+        # A drone near several others brakes for all of them with one command: each pair counts on
+        # a_b/k of it, k = ``crowd`` fixed for the run (a k changing with the state would move the safe set).
+        b_pair = self.authority.braking_mps2 / self.crowd
+        authority = np.where(both, 2 * b_pair, np.maximum(b_pair - other, 0.1 * b_pair))
+        lowest = np.where(both, -2 * own, -own + along)
+        highest = np.where(both, 2 * own, own + along)
+        margin = pair_margin(cap[i] + cap[j], self.period_s, self.safety_distance_m)
+        gap_m = distance - self.safety_distance_m
+        least = least_accels(gap_m, rate, authority, margin, lowest, highest, self.period_s)
+        return i, j, gap_m, rate, axis, both, lowest, highest, margin, along, least
 
     def _wall_rows(self, position, velocity, movable):
         """(drone, row, bound, given) for the floor, ceiling and fence of every movable drone."""
@@ -411,18 +389,6 @@ class BarrierFilter:
         sub_offsets = np.append(offsets[ids], offsets[-1])
         project_drones(np.ascontiguousarray(nominal[ids]), self.authority.rows, self.authority.bounds, sub_offsets,
                        rows, bounds, hard[ids], self.authority.braking_mps2, solved, feasible)
-
-
-def _ball_pairs(tree, position, centres, radii) -> np.ndarray:
-    """(P, 2) pairs ``(min, max)`` of each of ``centres`` with the points within its radius (itself left out)."""
-    lists = tree.query_ball_point(position[centres], radii, return_sorted=False)
-    sizes = np.fromiter((len(item) for item in lists), dtype=np.int64, count=len(lists))
-    if sizes.sum() == 0:
-        return np.zeros((0, 2), np.int64)
-    near = np.concatenate([np.asarray(item, dtype=np.int64) for item in lists if item])
-    own = np.repeat(centres, sizes)
-    keep = near != own
-    return np.column_stack([np.minimum(near, own), np.maximum(near, own)])[keep]
 
 
 @dataclass(frozen=True, eq=False)
