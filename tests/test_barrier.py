@@ -64,12 +64,16 @@ def test_least_relative_acceleration_is_the_least_that_holds():
     assert np.isinf(least).any() and np.isfinite(least).any()
 
 
-def _barrier_min(position, velocity, floor_m):
-    gap = position[None] - position[:, None]
+def _barrier_min(position, velocity, floor_m, scale=1.0):
+    """The least barrier of a state; pairs in the downwash metric of vertical scale ``scale``."""
+    metric = np.array([1.0, 1.0, 1.0 / scale])
+    gap = (position * metric)[None] - (position * metric)[:, None]
     distance = np.linalg.norm(gap, axis=2)
     upper = np.triu_indices(len(position), 1)
-    rate = np.einsum("ijk,ijk->ij", velocity[None] - velocity[:, None], gap) / np.maximum(distance, 1e-12)
-    pairs = distance - D_S - np.maximum(0, -rate) ** 2 / (2 * 2 * AUTHORITY.braking_mps2)
+    relative = (velocity * metric)[None] - (velocity * metric)[:, None]
+    rate = np.einsum("ijk,ijk->ij", relative, gap) / np.maximum(distance, 1e-12)
+    braking = AUTHORITY.braking_mps2 * min(1.0, 1.0 / scale)
+    pairs = distance - D_S - np.maximum(0, -rate) ** 2 / (2 * 2 * braking)
     floor = position[:, 2] - floor_m - np.maximum(0, -velocity[:, 2]) ** 2 / (2 * AUTHORITY.up_mps2)
     fence = [sign * (position[:, axis] - wall) - np.maximum(0, -sign * velocity[:, axis]) ** 2 / (2 * AUTHORITY.braking_mps2)
              for axis, sign, wall in ((0, 1, -FENCE), (0, -1, FENCE + 30), (1, 1, -FENCE), (1, -1, FENCE + 30))]
@@ -78,39 +82,41 @@ def _barrier_min(position, velocity, floor_m):
 
 @settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.filter_too_much, HealthCheck.too_slow])
 @given(seed=st.integers(0, 2**32 - 1), n=st.integers(2, 14), box=st.floats(6.0, 30.0),  # inside the fence
-       speed=st.floats(0.5, 15.0), nominal_scale=st.floats(0.0, 20.0))
-def test_one_hold_under_the_filter_keeps_every_barrier(seed, n, box, speed, nominal_scale):
+       speed=st.floats(0.5, 15.0), nominal_scale=st.floats(0.0, 20.0), scale=st.sampled_from([1.0, 3.0, 0.5]))
+def test_one_hold_under_the_filter_keeps_every_barrier(seed, n, box, speed, nominal_scale, scale):
     """The theorem: from any state with every barrier >= 0, a feasible step keeps every pair >= D_s
-    apart and every drone above the floor for the whole hold, and ends with every barrier >= 0."""
+    apart (in the downwash metric of vertical scale ``scale``) and every drone above the floor for
+    the whole hold, and ends with every barrier >= 0."""
     rng = np.random.default_rng(seed)
     position = rng.uniform(0, box, (n, 3))
-    if _barrier_min(position, np.zeros_like(position), 0.0) < 0:
+    if _barrier_min(position, np.zeros_like(position), 0.0, scale) < 0:
         return  # spawned too close: not a state of the theorem
     direction = rng.standard_normal((n, 3)) * speed
     low, high = 0.0, 1.0  # the largest scaling of the velocities that keeps every barrier: the edge
-    if _barrier_min(position, direction, 0.0) < 0:
+    if _barrier_min(position, direction, 0.0, scale) < 0:
         for _ in range(40):
             mid = 0.5 * (low + high)
-            low, high = (mid, high) if _barrier_min(position, mid * direction, 0.0) >= 0 else (low, mid)
+            low, high = (mid, high) if _barrier_min(position, mid * direction, 0.0, scale) >= 0 else (low, mid)
     else:
         low = 1.0
     velocity = low * direction
     nominal = nominal_scale * rng.standard_normal((n, 3))
     fence = (-FENCE, FENCE + 30, -FENCE, FENCE + 30)
-    step = BarrierFilter(D_S, HOLD, AUTHORITY, floor_m=0.0, fence_m=fence).apply(position, velocity, nominal,
-                                                                                  np.ones(n, bool))
+    step = BarrierFilter(D_S, HOLD, AUTHORITY, floor_m=0.0, fence_m=fence, vertical_scale=scale).apply(
+        position, velocity, nominal, np.ones(n, bool))
     if step.infeasible.size:
         return  # a conflict: recorded by the filter, outside the theorem
     assert AUTHORITY.contains(step.accel).all()
     times = np.linspace(0.0, HOLD, 201)[:, None, None]
     path = position + velocity * times + 0.5 * step.accel * times ** 2
-    distance = np.linalg.norm(path[:, None] - path[:, :, None], axis=3)
+    scaled = path * [1.0, 1.0, 1.0 / scale]
+    distance = np.linalg.norm(scaled[:, None] - scaled[:, :, None], axis=3)
     upper = np.triu_indices(n, 1)
     slack = 2 * TOLERANCE_M  # the barriers hold to a nanometre, and rounding
     assert distance[:, upper[0], upper[1]].min() >= D_S - slack
     assert path[:, :, 2].min() >= -slack
     assert path[:, :, :2].min() >= -FENCE - slack and path[:, :, :2].max() <= FENCE + 30 + slack
-    assert _barrier_min(path[-1], velocity + step.accel * HOLD, 0.0) >= -slack
+    assert _barrier_min(path[-1], velocity + step.accel * HOLD, 0.0, scale) >= -slack
 
 
 def test_each_drones_problem_is_solved_exactly():

@@ -20,7 +20,9 @@ _OPTIONS = (("min_distance", "min_distance_m", "m, between drones (Skybrush Stud
             ("max_acceleration", "max_acceleration_mps2", "m/s² (4)"),
             ("max_altitude", "max_altitude_m", "m, the ceiling (150)"),
             ("min_nav_altitude", "min_nav_altitude_m", "m: no sideways motion below it, and distances are checked "
-                                                       "only between drones at or above it (2.5)"))
+                                                       "only between drones at or above it (2.5)"),
+            ("vertical_scale", "vertical_scale", "downwash: distances are sqrt(dx² + dy² + (dz/s)²), the safety region "
+                                                 "s times as tall as wide (1: Skybrush's, Euclidean)"))
 
 
 def add_parsers(sub) -> None:
@@ -64,8 +66,8 @@ def run_check_show(args) -> int:
         limits = replace(limits, proximity_all=args.proximity_all or limits.proximity_all, **given)
     except ValueError as error:
         field, _, message = str(error).rpartition(": ")
-        option = next((o for o, f, _ in _OPTIONS if field.endswith(f)), field)
-        return _fail(f"--{option.replace('_', '-')}: {message}" if option != field else str(error))
+        option = next((o for o, f, _ in _OPTIONS if field.endswith(f)), None)
+        return _fail(f"--{option.replace('_', '-')}: {message}" if option is not None else str(error))
     result = check_show(show, limits)
     print("\n".join(result.lines(args.list)))
     if args.report is not None:

@@ -227,6 +227,11 @@ class SafetyConfig(_Model):
     barrier_crowd: Annotated[float, Field(ge=1, le=64, allow_inf_nan=False)] = 1.0
     #: s: a follower the barrier filter holds back with no progress to its slot for this long is reported as stalled
     stall_s: Positive = 5.0
+    #: The ratio of the vertical to the horizontal safety radius (downwash): pairs must keep
+    #: sqrt(Δx² + Δy² + (Δz/s)²) >= safety_distance_m, an ellipsoid s times as tall as it is wide. Used
+    #: alike by the barrier filter, the monitor (so ``swarmshape check``) and safe (CAPT) transitions;
+    #: ``check-show --vertical-scale`` for shows. Crazyswarm's demos: 3 (0.125·(1, 1, 3) m); 1: spheres
+    vertical_scale: Annotated[float, Field(gt=0, le=100, allow_inf_nan=False)] = 1.0
     #: m, world: an optional box the barrier filter keeps followers in, [x_min, x_max, y_min, y_max]
     geofence_m: Annotated[list[Finite], Field(min_length=4, max_length=4)] | None = None
 

@@ -4,7 +4,8 @@ proof, the reactive separation layer, and the pre-flight report's text.
 Core package: no printing, no plotting, no files.
 """
 
-from swarmshape.safety.barrier import Authority, BarrierFilter, FilterStep
+from swarmshape.safety.authority import Authority
+from swarmshape.safety.barrier import BarrierFilter, FilterStep
 from swarmshape.safety.filter_log import FilterLog, StallWatch, describe as describe_filter
 from swarmshape.safety.capt import (PARKING_SPACING, SafeTransition, leader_clearance, parking_offsets,
                                     plan_safe_transition)

@@ -59,87 +59,17 @@ closer than ``D_s``) cannot be held; they get full braking and are recorded as *
 
 from __future__ import annotations
 
-import itertools
-import math
 from dataclasses import dataclass
 
 import numpy as np
+
+from swarmshape.safety.authority import GRAVITY_MPS2, Authority
 from swarmshape.safety.barrier_kernels import least_accels, project_drones
 from swarmshape.safety.pair_search import PairSearch
 
 __all__ = ["Authority", "BarrierFilter", "FilterStep", "GRAVITY_MPS2", "pair_margin"]
 
-GRAVITY_MPS2 = 9.80665  # m/s², the simulator's (swarmshape.model.GRAVITY_MPS2)
-_SIDES = 16
 NEGOTIATION_ROUNDS = 4  # rounds in which stuck drones hand their part of a pair to a neighbour
-
-
-@dataclass(frozen=True, eq=False)
-class Authority:
-    """What every drone can always do (m/s², world): ``braking_mps2`` (``a_b``, in every direction),
-    ``up_mps2`` / ``down_mps2`` (straight up or down), ``largest_mps2`` (``a_cap``, the largest ``|a|``)
-    and the polytope ``rows @ a <= bounds`` (K, 3), (K,) that every filtered command lies in."""
-
-    braking_mps2: float
-    up_mps2: float
-    down_mps2: float
-    largest_mps2: float
-    rows: np.ndarray
-    bounds: np.ndarray
-
-    @classmethod
-    def from_cone(cls, max_tilt_rad: float, min_specific_force_mps2: float, max_specific_force_mps2: float,
-                  accel_limit_mps2: float, gravity_mps2: float = GRAVITY_MPS2) -> "Authority":
-        """Inside the thrust cone (tilt from +z, ``f_min <= f_z``, ``|f| <= f_max``) and the laws'
-        limit ``accel_limit_mps2``."""
-        g, shrink = gravity_mps2, math.cos(math.pi / _SIDES)
-        slope = math.tan(max_tilt_rad) * shrink
-        # the top f_z <= F: every point of the polytope there (radius at most min(F·tan(tilt), a_lim)) has |f| <= f_max
-        f_max, limit = max_specific_force_mps2, accel_limit_mps2
-        top = f_max * math.cos(max_tilt_rad)
-        widest = limit / math.cos(math.pi / _SIDES)  # the laws' 16-gon reaches this far at its corners
-        if f_max > widest and math.sqrt(f_max ** 2 - widest ** 2) * math.tan(max_tilt_rad) > widest:
-            top = max(top, math.sqrt(f_max ** 2 - widest ** 2))
-        if not (min_specific_force_mps2 < g < top):
-            raise ValueError(f"vehicle.max_rotor_speed_radps: the rotors' f_max = {f_max:.5g} m/s² leaves no upward "
-                             f"braking inside the {math.degrees(max_tilt_rad):g}° cone (safety.filter = \"barrier\" "
-                             f"needs f_min < g = {g:.5g} < {top:.5g} m/s²): faster rotors, or safety.filter = \"none\"")
-        angles = 2 * np.pi * np.arange(_SIDES) / _SIDES
-        horizontal = np.column_stack([np.cos(angles), np.sin(angles)])
-        cone = np.column_stack([horizontal, np.full(_SIDES, -slope)])  # c·a_h − slope·a_z <= slope·g
-        prism = np.column_stack([horizontal, np.zeros(_SIDES)])
-        rows = np.vstack([cone, prism, [[0, 0, -1.0], [0, 0, 1.0]]])
-        down, up = min(g - min_specific_force_mps2, limit), min(top - g, limit)
-        # the laws' limit: a 16-gon around the disc |a_h| <= a_lim (the laws cap |a| there: no law command is
-        # cut by it; it is not physical, the cone's facets are), and |a_z| <= a_lim
-        bounds = np.concatenate([np.full(_SIDES, slope * g), np.full(_SIDES, limit), [down, up]])
-        braking = min(g * math.sin(math.atan(slope)), down, up, limit)
-        return cls(braking, up, down, _largest(rows, bounds), rows, bounds)
-
-    @classmethod
-    def from_limit(cls, accel_limit_mps2: float) -> "Authority":
-        """Any acceleration up to ``accel_limit_mps2`` (the paper's point mass): an inscribed prism."""
-        side = accel_limit_mps2 / math.sqrt(2.0)
-        shrink = math.cos(math.pi / _SIDES)
-        angles = 2 * np.pi * np.arange(_SIDES) / _SIDES
-        rows = np.vstack([np.column_stack([np.cos(angles), np.sin(angles), np.zeros(_SIDES)]),
-                          [[0, 0, -1.0], [0, 0, 1.0]]])
-        bounds = np.concatenate([np.full(_SIDES, side * shrink), [side, side]])
-        return cls(side * shrink, side, side, _largest(rows, bounds), rows, bounds)
-
-    def contains(self, accel: np.ndarray, tolerance: float = 1e-9) -> np.ndarray:
-        """(N,) bool: which accelerations (N, 3) lie in the polytope."""
-        return (np.asarray(accel) @ self.rows.T <= self.bounds + tolerance).all(axis=1)
-
-
-def _largest(rows, bounds) -> float:
-    """The largest ``|a|`` over the polytope: at a vertex (every triple of planes, kept if inside)."""
-    triples = np.array(list(itertools.combinations(range(rows.shape[0]), 3)))
-    matrices = rows[triples]
-    regular = np.abs(np.linalg.det(matrices)) >= 1e-9
-    points = np.linalg.solve(matrices[regular], bounds[triples[regular]][..., None])[..., 0]
-    inside = (points @ rows.T <= bounds + 1e-7).all(axis=1)
-    return float(np.linalg.norm(points[inside], axis=1).max(initial=0.0))
 
 
 def pair_margin(across_mps2: float, period_s: float, safety_distance_m: float) -> float:
@@ -169,7 +99,15 @@ class FilterStep:
 class BarrierFilter:
     """The filter's fixed parts: ``safety_distance_m`` (``D_s``), ``period_s`` (the hold ``T``),
     ``authority`` (:class:`Authority`), walls ``floor_m`` / ``ceiling_m`` (world z, None: none) and
-    ``fence_m`` ``(x_min, x_max, y_min, y_max)`` (None: none)."""
+    ``fence_m`` ``(x_min, x_max, y_min, y_max)`` (None: none), ``crowd`` (``k``) and
+    ``vertical_scale`` (``s``: pairs are kept apart in the downwash metric
+    ``sqrt(Δx² + Δy² + (Δz/s)²) >= D_s``, an ellipsoid ``s`` times as tall as it is wide).
+
+    The metric: pairs are held in the scaled frame ``q = M p``, ``M = diag(1, 1, 1/s)``, where it is
+    the Euclidean distance. There the commands are ``M a``: every drone still has ``a_b·min(1, 1/s)``
+    in every direction and at most ``a_cap·max(1, 1/s)``, and the theorem holds unchanged with those
+    bounds; a pair's row on the command itself is ``M n`` (``n`` its scaled direction). Walls are
+    in world coordinates."""
 
     safety_distance_m: float
     period_s: float
@@ -178,6 +116,22 @@ class BarrierFilter:
     ceiling_m: float | None = None
     fence_m: tuple | None = None
     crowd: float = 1.0
+    vertical_scale: float = 1.0
+
+    @property
+    def metric(self) -> np.ndarray:
+        """(3,): ``M``'s diagonal, ``(1, 1, 1/s)``."""
+        return np.array([1.0, 1.0, 1.0 / self.vertical_scale])
+
+    @property
+    def braking_mps2(self) -> float:
+        """m/s²: ``a_b`` in the scaled frame, ``a_b·min(1, 1/s)``."""
+        return self.authority.braking_mps2 * min(1.0, 1.0 / self.vertical_scale)
+
+    @property
+    def largest_mps2(self) -> float:
+        """m/s²: ``a_cap`` in the scaled frame, ``a_cap·max(1, 1/s)``."""
+        return self.authority.largest_mps2 * max(1.0, 1.0 / self.vertical_scale)
 
     def apply(self, position, velocity, nominal, movable, obstacle_accel_mps2=None, obstacle_spread_mps2=None) -> FilterStep:
         """Filter the nominal commands (N, 3) m/s², world, of the ``movable`` (N,) bool drones; the
@@ -196,11 +150,13 @@ class BarrierFilter:
         n = position.shape[0]
         centre = np.zeros((n, 3)) if obstacle_accel_mps2 is None else np.asarray(obstacle_accel_mps2, float)
         spread = np.zeros(n) if obstacle_spread_mps2 is None else np.asarray(obstacle_spread_mps2, float)
-        centre = np.where(movable[:, None], 0.0, centre)
-        spread = np.where(movable, 0.0, spread)
-        cap = np.where(movable, self.authority.largest_mps2, np.linalg.norm(centre, axis=1) + spread)
+        metric = self.metric
+        centre = np.where(movable[:, None], 0.0, centre) * metric  # pairs live in the scaled frame
+        spread = np.where(movable, 0.0, spread) * metric.max()
+        cap = np.where(movable, self.largest_mps2, np.linalg.norm(centre, axis=1) + spread)
         walls = self._wall_rows(position, velocity, movable)
-        return walls, self._pair_rows(position, velocity, movable, cap, centre, spread, walls[0])
+        pairs = self._pair_rows(position * metric, velocity * metric, movable, cap, centre, spread, walls[0])
+        return walls, pairs.on_commands(metric)
 
     def constraint_rows(self, position, velocity, movable, obstacle_accel_mps2=None, obstacle_spread_mps2=None):
         """As :meth:`constraints`, the pairs as ``(drone ids, rows, bounds, given)`` with the first
@@ -217,7 +173,7 @@ class BarrierFilter:
                        nothing, nothing, np.zeros((0, 2), np.int64))
         if position.shape[0] < 2:
             return empty
-        own, b = self.authority.largest_mps2, self.authority.braking_mps2
+        own, b = self.largest_mps2, self.braking_mps2
         b_pair = b / self.crowd
         search = PairSearch.build(position, velocity, movable)
         against = search.obstacle_pairs(cap, own, b_pair, self.safety_distance_m, self.period_s)
@@ -268,11 +224,11 @@ class BarrierFilter:
         along = np.where(movable[i], np.einsum("ij,ij->i", centre[j], axis) - spread[j],
                          -np.einsum("ij,ij->i", centre[i], axis) - spread[i])
         along = np.where(both, 0.0, along)
-        own = self.authority.largest_mps2
+        own = self.largest_mps2
         other = np.where(movable[i], cap[j], cap[i])
         # A drone near several others brakes for all of them with one command: each pair counts on
         # a_b/k of it, k = ``crowd`` fixed for the run (a k changing with the state would move the safe set).
-        b_pair = self.authority.braking_mps2 / self.crowd
+        b_pair = self.braking_mps2 / self.crowd
         authority = np.where(both, 2 * b_pair, np.maximum(b_pair - other, 0.1 * b_pair))
         lowest = np.where(both, -2 * own, -own + along)
         highest = np.where(both, 2 * own, own + along)
@@ -326,7 +282,7 @@ class BarrierFilter:
         feasible = np.empty(ids.size, dtype=np.bool_)
         share_i, share_j = pairs.share_i.copy(), pairs.share_j.copy()
         moved = np.zeros(share_i.size, dtype=bool)
-        b = self.authority.braking_mps2
+        b = self.braking_mps2
         for _ in range(NEGOTIATION_ROUNDS + 1):
             self._project(nominal, ids, wall_rows, pairs.rows(share_i, share_j), solved, feasible)
             stuck = np.zeros(nominal.shape[0], dtype=bool)
@@ -406,6 +362,13 @@ class _Pairs:
     share_j: np.ndarray
     least: np.ndarray
     given: np.ndarray
+
+    def on_commands(self, metric) -> "_Pairs":
+        """These pairs with their axes on the commands themselves: ``M n`` (``metric`` M's diagonal)."""
+        if np.all(metric == 1.0):
+            return self
+        return _Pairs(self.i, self.j, self.axis * metric, self.movable_i, self.movable_j, self.both, self.share_i,
+                      self.share_j, self.least, self.given)
 
     def rows(self, share_i, share_j):
         """(drone ids, rows (K, 3), bounds (K,)): i: ``nᵀa_i <= −share_i``, j: ``−nᵀa_j <= −share_j``."""

@@ -42,7 +42,7 @@ spares are covered by the proof; ``slot_of`` is ``-1`` for them.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -239,7 +239,7 @@ def _detour(starts, goals, clearance_m, max_accel_mps2, speed_room_mps):
 
 def plan_safe_transition(t: float, start_offsets, slot_offsets, safety_distance_m: float,
                          max_accel_mps2: float, speed_room_mps: float = math.inf,
-                         tracking_margin_m: float = 0.0) -> SafeTransition:
+                         tracking_margin_m: float = 0.0, vertical_scale: float = 1.0) -> SafeTransition:
     """Assign by squared distance and plan the legs; check every condition of the proof.
 
     Parameters
@@ -253,6 +253,10 @@ def plan_safe_transition(t: float, start_offsets, slot_offsets, safety_distance_
     speed_room_mps : float — m/s, how much faster than the leader a follower may fly
     tracking_margin_m : float — m, plan for ``safety_distance_m + 2 · tracking_margin_m`` so that
         the proof still holds for tracking errors spread up to this margin (``tolerated_spread_m``)
+    vertical_scale : float — the downwash metric's ``s`` (``safety.vertical_scale``): the plan is made
+        in the scaled frame ``(x, y, z/s)``, where straight synchronised legs stay straight and
+        synchronised and the proof holds for ``sqrt(Δx² + Δy² + (Δz/s)²)``; gaps, clearances and the
+        lift are reported in that metric, waypoints and leg durations in the world
 
     Returns
     -------
@@ -262,10 +266,23 @@ def plan_safe_transition(t: float, start_offsets, slot_offsets, safety_distance_
         than the safety distance on the planned references. Otherwise the plan is the direct one
         and the caller needs a fallback (the reactive layer).
     """
-    start_offsets = np.asarray(start_offsets, float)
-    slot_offsets = np.asarray(slot_offsets, float)
     if not (math.isfinite(tracking_margin_m) and tracking_margin_m >= 0):
         raise ValueError(f"tracking_margin_m: must be a finite number >= 0, got {tracking_margin_m!r}")
+    if not (math.isfinite(vertical_scale) and vertical_scale > 0):
+        raise ValueError(f"vertical_scale: must be a finite number > 0, got {vertical_scale!r}")
+    metric = np.array([1.0, 1.0, 1.0 / vertical_scale])
+    plan = _plan(t, np.asarray(start_offsets, float) * metric, np.asarray(slot_offsets, float) * metric,
+                 safety_distance_m, max_accel_mps2, speed_room_mps, tracking_margin_m)
+    if vertical_scale == 1.0:
+        return plan
+    waypoints = tuple(points / metric for points in plan.waypoints)
+    durations = tuple(_leg_time(float(np.linalg.norm(b - a, axis=1).max()), max_accel_mps2, speed_room_mps)
+                      for a, b in zip(waypoints, waypoints[1:]))
+    return replace(plan, waypoints=waypoints, leg_durations_s=durations)
+
+
+def _plan(t, start_offsets, slot_offsets, safety_distance_m, max_accel_mps2, speed_room_mps, tracking_margin_m):
+    """:func:`plan_safe_transition` in the (scaled) frame where the metric is Euclidean."""
     kept_m, safety_distance_m = safety_distance_m, safety_distance_m + 2 * tracking_margin_m
     need = math.sqrt(2) * safety_distance_m  # 2√2 R
     n_slots = slot_offsets.shape[0]

@@ -10,6 +10,11 @@ Candidate pairs: all pairs up to ``PDIST_MAX_DRONES`` drones, beyond that a k-d 
 (``scipy.spatial.cKDTree``) query once per interval, O(N log N). Times are exact moments (the
 closest approach, the first crossing of the safety distance), not sample times.
 
+Separation is measured in the downwash metric ``sqrt(Δx² + Δy² + (Δz/s)²)`` (``vertical_scale``
+``s``: the safety region an ellipsoid ``s`` times as tall as it is wide; 1, the default, is the
+Euclidean distance): the monitor checks the paths in the scaled frame ``(x, y, z/s)``, where quadratic
+paths stay quadratic. Distances it reports are in that metric; places (``where_m``) in the world.
+
 A drone with a non-finite position fails the separation check (it is reported with the first
 time it happened) and is left out of the distances, which NaN would otherwise hide.
 
@@ -41,8 +46,9 @@ MAX_INTERVAL_STEPS = 64  # an interval is checked at least every this many updat
 class SafetyLimits:
     """Limits a run is checked against; ``None`` means not checked.
 
-    distance_m : minimum separation of any two drones, m
+    distance_m : minimum separation of any two drones, m (in the downwash metric)
     max_speed_mps : m/s;  max_accel_mps2 : m/s^2;  min_altitude_m, max_altitude_m : z, m
+    vertical_scale : the ratio of the vertical to the horizontal safety radius (module docstring)
     """
 
     distance_m: float
@@ -50,6 +56,7 @@ class SafetyLimits:
     max_accel_mps2: float | None = None
     min_altitude_m: float | None = None
     max_altitude_m: float | None = None
+    vertical_scale: float = 1.0
 
 
 class SafetyMonitor:
@@ -62,6 +69,7 @@ class SafetyMonitor:
         self.pairs: dict[tuple[int, int], dict] = {}
         self.non_finite: dict | None = None  # first step with a non-finite position: time and drones
         self._all_ids = np.arange(n)
+        self._metric = np.array([1.0, 1.0, 1.0 / limits.vertical_scale])  # separation in the scaled frame
         self._samples: list = []  # (t, ids, position, velocity) of the open interval
         self._flying = None  # (K,) bool over the open interval's ids: the drones flying (None: all)
         self._triu = None
@@ -88,7 +96,7 @@ class SafetyMonitor:
             self.lost[ids[~flying]] = True
             if self.ground_z_m is not None:
                 self.on_ground = int(np.count_nonzero(position[~flying, 2] <= self.ground_z_m))
-        self._buffer_sample(t, ids, position, velocity, flying)
+        self._buffer_sample(t, ids, position * self._metric, velocity * self._metric, flying)
         moving = slice(None) if flying is None else flying
         self._extreme("speed", t, np.sqrt(np.einsum("ij,ij->i", velocity[moving], velocity[moving])), ids[moving],
                       np.argmax)
@@ -140,7 +148,8 @@ class SafetyMonitor:
         fault may change who flies)."""
         if self._samples and t > self._samples[-1][0]:
             ids = self._samples[0][1]
-            self._samples.append((t, ids, np.array(position[ids], float), np.array(velocity[ids], float)))
+            self._samples.append((t, ids, np.array(position[ids], float) * self._metric,
+                                  np.array(velocity[ids], float) * self._metric))
         self.close_interval()
 
     def close_interval(self):
@@ -234,7 +243,7 @@ class SafetyMonitor:
         def where(step, tau):
             point = lambda k: positions[step, k] + velocities[step, k] * tau + 0.5 * tau * tau * (  # noqa: E731
                 2 * (positions[step + 1, k] - positions[step, k] - velocities[step, k] * dts[step]) / dts[step] ** 2)
-            return ((point(i) + point(j)) / 2).tolist()
+            return ((point(i) + point(j)) / 2 / self._metric).tolist()  # in the world
 
         at_min = times[0] if single else times[step_min] + tau_min
         first = times[0] if single else times[step_first] + tau_first

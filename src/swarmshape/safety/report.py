@@ -19,7 +19,7 @@ def format_safety(summary: dict) -> str:
              f"{'completed' if summary['completed'] else 'STOPPED EARLY: ' + str(summary.get('stop_reason'))})",
              f"verdict: {'PASS' if safety['passed'] else 'FAIL'}", "", "limits:"]
     shown = {
-        "separation": (f">= {limits['distance_m']:g} m", _fmt(safety["min_separation_m"], "m")
+        "separation": (f">= {limits['distance_m']:g} m" + _metric(limits), _fmt(safety["min_separation_m"], "m")
                        + f" at t = {safety['min_separation_at_s']:.2f} s, drones {safety['closest_pair']}"),
         "speed": (f"<= {limits['max_speed_mps']} m/s", _fmt(safety["max_speed"]["value_mps"], "m/s")
                   + f" (drone {safety['max_speed']['drone']} at t = {safety['max_speed']['at_s']:.2f} s)"),
@@ -100,3 +100,9 @@ def _tracking(plan: dict) -> str:
         return text + " (the proof assumes 0)"
     covered = "within" if spread <= tolerated else "BEYOND"
     return text + f", spread {spread:.3f} m, {covered} the {tolerated:.3f} m the proof tolerates"
+
+
+def _metric(limits: dict) -> str:
+    """How separation is measured, when it is not Euclidean (``vertical_scale`` s != 1)."""
+    scale = limits.get("vertical_scale", 1.0)
+    return "" if scale == 1.0 else f" (downwash metric sqrt(dx² + dy² + (dz/{scale:g})²))"

@@ -68,6 +68,9 @@ class ShowLimits:
     max_altitude_m: float = 150.0
     min_nav_altitude_m: float = 2.5
     proximity_all: bool = False
+    #: the downwash metric (``safety.vertical_scale``): distances are ``sqrt(Δx² + Δy² + (Δz/s)²)``;
+    #: 1 (Skybrush's own check): Euclidean
+    vertical_scale: float = 1.0
 
     def __post_init__(self):
         for item in fields(self):
@@ -100,7 +103,8 @@ class ShowLimits:
     def describe(self) -> str:
         up = "" if self.max_velocity_z_up_mps is None else f" (up {self.max_velocity_z_up_mps:g})"
         target = "every moment" if self.proximity_all else f"drones at or above {self.min_nav_altitude_m:g} m"
-        return (f"min distance {self.min_distance_m:g} m ({target}), horizontal speed {self.max_velocity_xy_mps:g} "
+        metric = "" if self.vertical_scale == 1.0 else f", downwash metric vertical scale {self.vertical_scale:g}"
+        return (f"min distance {self.min_distance_m:g} m ({target}{metric}), horizontal speed {self.max_velocity_xy_mps:g} "
                 f"m/s, vertical speed {self.max_velocity_z_mps:g}{up} m/s, acceleration "
                 f"{self.max_acceleration_mps2:g} m/s², altitude {self.max_altitude_m:g} m, min navigation altitude "
                 f"{self.min_nav_altitude_m:g} m")
@@ -270,8 +274,12 @@ def check_show(show: Show, limits: ShowLimits | None = None) -> ShowCheck:
     arrays = show.arrays()
     floor = limits.min_nav_altitude_m
     windows = check_windows(show)
-    rows, closest = pair_pass(*arrays, windows, float(limits.min_distance_m), -np.inf if limits.proximity_all else floor,
-                              REFINE_M)
+    # distances in the downwash metric: the curves in the frame (x, y, z/s), affine maps keep Béziers Béziers
+    metric = np.array([1.0, 1.0, 1.0 / limits.vertical_scale])
+    offsets, time_s, position, control_of, controls = arrays
+    scaled = (offsets, time_s, position * metric, control_of, controls * metric)
+    rows, closest = pair_pass(*scaled, windows, float(limits.min_distance_m),
+                              -np.inf if limits.proximity_all else floor * metric[2], REFINE_M)
     values, times = drone_peaks(*arrays, float(floor))
     names = show.names
     found = []
@@ -331,7 +339,8 @@ def sampled_misses(show: Show, check: ShowCheck, rate_hz: float = 5.0) -> dict:
             for begin in range(0, violation.count, 512):
                 pairs = violation.drones[begin:begin + 512]
                 first, second = show.positions_at(samples, pairs[:, 0]), show.positions_at(samples, pairs[:, 1])
-                close = np.linalg.norm(first - second, axis=-1) < limits.min_distance_m - ALLOWANCE_M
+                gap = (first - second) * [1.0, 1.0, 1.0 / limits.vertical_scale]
+                close = np.linalg.norm(gap, axis=-1) < limits.min_distance_m - ALLOWANCE_M
                 if not limits.proximity_all:
                     close &= (first[..., 2] >= limits.min_nav_altitude_m) & (second[..., 2] >= limits.min_nav_altitude_m)
                 seen[begin:begin + 512] = close.any(axis=1)

@@ -54,7 +54,7 @@ def leader_accel_limit(scenario: Scenario) -> float:
 
 def barrier_filter(scenario: Scenario, control_period_s: float) -> BarrierFilter:
     """The barrier filter of a run: ``D_s``, the hold, the followers' authority, the floor
-    (``safety.min_altitude_m``, else the ground), the ceiling and the fence."""
+    (``safety.min_altitude_m``, else the ground), the ceiling, the fence and the downwash metric."""
     from swarmshape.sim.faults import ground_height
 
     safety = scenario.safety
@@ -62,7 +62,7 @@ def barrier_filter(scenario: Scenario, control_period_s: float) -> BarrierFilter
     return BarrierFilter(scenario.safety_distance_m, control_period_s, follower_authority(scenario), floor_m=floor,
                          ceiling_m=safety.max_altitude_m,
                          fence_m=None if safety.geofence_m is None else tuple(safety.geofence_m),
-                         crowd=safety.barrier_crowd)
+                         crowd=safety.barrier_crowd, vertical_scale=safety.vertical_scale)
 
 
 def plan_for(scenario: Scenario) -> LeaderPlan:
@@ -127,7 +127,7 @@ class Setup:
             rotors=QuadrotorParams(s.vehicle.thrust_coefficient, s.vehicle.drag_coefficient, s.vehicle.arm_length_m,
                                    s.vehicle.max_rotor_speed_radps),
             limits=SafetyLimits(s.safety_distance_m, s.safety.max_speed_mps, s.safety.max_accel_mps2,
-                                s.safety.min_altitude_m, s.safety.max_altitude_m),
+                                s.safety.min_altitude_m, s.safety.max_altitude_m, s.safety.vertical_scale),
             cone=ThrustCone.from_vehicle(s.vehicle) if s.dynamics.thrust_cone else None,
             quadrotor=quadrotor_for(s) if s.dynamics.model == "quadrotor" else None,
             names=list(s.formations), losses=tuple(sorted(s.faults.losses, key=lambda e: e.at_s)),

@@ -178,7 +178,8 @@ def plan_transition(setup: Setup, t: float, sensed: Sensed, targets: Targets):
     room = s.vehicle.max_speed_mps - float(np.linalg.norm(sensed.v_leader))
     return plan_safe_transition(t, offsets, targets.formation.offsets, s.safety_distance_m,
                                 setup.vehicle.max_accel_mps2, room,  # what the laws may use: within the cone
-                                tracking_margin_m=s.assignment.tracking_margin_m)
+                                tracking_margin_m=s.assignment.tracking_margin_m,
+                                vertical_scale=s.safety.vertical_scale)
 
 
 def lookahead_slots(targets: Targets, sensed: Sensed, lookahead_s: float) -> np.ndarray:
