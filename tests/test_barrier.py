@@ -13,6 +13,7 @@ from hypothesis import strategies as st
 from swarmshape.model import ScenarioError, scenario_from_dict
 from swarmshape.safety import Authority, BarrierFilter
 from swarmshape.safety.barrier_kernels import TOLERANCE_M, holds, least_accels
+from swarmshape.safety.filter_log import StallWatch, sideways
 from swarmshape.sim.dynamics import ThrustCone
 
 G = 9.80665  # the simulator's
@@ -155,10 +156,12 @@ def test_each_drones_problem_is_solved_exactly():
     assert checked > 40 and step.pairs > 0 and step.changed > 0
 
 
-def _fly(filter_on: bool, n: int = 8, radius: float = 30.0, seconds: float = 14.0, crowd: float = 4.0, watch=None):
+def _fly(filter_on: bool, n: int = 8, radius: float = 30.0, seconds: float = 14.0, crowd: float = 4.0, watch=None,
+         tie_break: bool = False, final=None):
     """n drones on a circle fly to the antipodal points through the centre (the classic barrier
     benchmark), with a plain PD law; returns the closest approach over the run, m, and the drone-steps
-    the filter found infeasible (``watch``: a StallWatch fed every step)."""
+    the filter found infeasible (``watch``: a StallWatch fed every step; ``tie_break``: its stalled
+    drones get the sideways preference; ``final``: a list that receives the end distances to the goals)."""
     angles = 2 * np.pi * np.arange(n) / n
     position = np.column_stack([radius * np.cos(angles), radius * np.sin(angles), np.full(n, 20.0)])
     goal = position * [-1, -1, 1]
@@ -169,6 +172,8 @@ def _fly(filter_on: bool, n: int = 8, radius: float = 30.0, seconds: float = 14.
         command = 0.6 * (goal - position) - 1.6 * velocity
         norm = np.linalg.norm(command, axis=1, keepdims=True)
         command *= np.minimum(1.0, AUTHORITY.braking_mps2 / np.maximum(norm, 1e-12))
+        if tie_break:
+            command = watch.break_ties(command, position, velocity, goal, 0.5 * AUTHORITY.braking_mps2)
         if filter_on:
             step = barrier.apply(position, velocity, command, np.ones(n, bool))
             command, infeasible = step.accel, infeasible + step.infeasible.size
@@ -179,6 +184,8 @@ def _fly(filter_on: bool, n: int = 8, radius: float = 30.0, seconds: float = 14.
             velocity = velocity + command * dt
             distance = np.linalg.norm(position[:, None] - position[None], axis=2) + np.eye(n) * 1e9
             closest = min(closest, distance.min())
+    if final is not None:
+        final.extend(np.linalg.norm(goal - position, axis=1).tolist())
     return closest, infeasible
 
 
@@ -190,8 +197,6 @@ def test_antipodal_swap_collides_without_the_filter_and_not_with_it():
 
 
 def test_a_symmetric_deadlock_is_reported_as_stalls():
-    from swarmshape.safety import StallWatch
-
     watch = StallWatch(8, 5.0, 1.0)
     closest, infeasible = _fly(True, seconds=20.0, watch=watch)
     report = watch.report()
@@ -201,6 +206,30 @@ def test_a_symmetric_deadlock_is_reported_as_stalls():
     free.update(0.0, np.full(8, 40.0), np.zeros(8, bool))
     free.update(10.0, np.full(8, 40.0), np.zeros(8, bool))  # no progress, but nothing held it: not a stall
     assert free.report()["stalls"] == 0
+
+
+def test_the_sideways_preference_breaks_the_deadlock_and_keeps_every_barrier():
+    """The same ring with the tie-break: every stalled drone turns right round its own path; they
+    pass one another, all reach their antipodes, and the filter still never lets a pair under D_s."""
+    watch, final = StallWatch(8, 5.0, 1.0), []
+    closest, infeasible = _fly(True, seconds=60.0, watch=watch, tie_break=True, final=final)
+    report = watch.report()
+    assert closest >= D_S - 1e-6 and infeasible == 0
+    assert report["stalls"] >= 1 and report["resolved"] == report["stalls"] and report["tie_break_drone_steps"] > 0
+    assert max(final) < 1.0  # every drone on its goal
+
+
+def test_sideways_turns_right_of_the_way_and_leaves_others_alone():
+    position = np.array([[0, 0, 10.0], [5, 5, 10.0], [0, 0, 0.0]])
+    goal = np.array([[10, 0, 10.0], [5, 5, 10.0], [0, 0, 50.0]])  # east; already there; straight up
+    velocity = np.array([[0, 1.0, 0], [0, 0, 0], [0, 0, 0]])
+    out = sideways(np.ones((3, 3)), position, velocity, goal, np.array([True, False, True]), 10.0, speed_mps=2.0,
+                   turn_deg=90.0)
+    np.testing.assert_allclose(out, [[0, -3.0, 0], [1, 1, 1], [2.0, 0, 0]], atol=1e-12)  # east's right is south
+    ahead = sideways(np.zeros((3, 3)), position, np.zeros((3, 3)), goal, np.ones(3, bool), 10.0, speed_mps=2.0)
+    np.testing.assert_allclose(ahead[0], [1.0, -math.sqrt(3), 0], atol=1e-12)  # 60° right of east
+    capped = sideways(np.zeros((3, 3)), position, velocity * 100, goal, np.ones(3, bool), 2.0)
+    assert np.linalg.norm(capped[0]) == pytest.approx(2.0)
 
 
 def test_a_crowd_beyond_the_filters_count_is_reported_not_hidden():

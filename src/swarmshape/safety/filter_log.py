@@ -5,7 +5,9 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["FilterLog", "StallWatch", "LISTED", "describe"]
+__all__ = ["FilterLog", "StallWatch", "LISTED", "TURN_DEG", "describe", "sideways"]
+
+TURN_DEG = 60.0  # the tie-break turns a stalled drone's way to its slot this far to the right
 
 LISTED = 50  # steps listed in full in the report (all are counted)
 
@@ -99,6 +101,8 @@ class StallWatch:
         self.steps = np.zeros(n_drones)
         self.open = np.zeros(n_drones, dtype=bool)
         self.episodes, self.count = [], 0
+        self.resolved = 0  # episodes that ended with the drone making progress again
+        self.tie_breaks = 0  # drone-steps given the sideways preference (:func:`sideways`)
 
     def update(self, t: float, distance_m: np.ndarray, held: np.ndarray) -> None:
         """``distance_m`` (N,) each drone's distance to its slot now (NaN: none); ``held`` (N,) bool."""
@@ -108,6 +112,7 @@ class StallWatch:
         self.since = np.where(improved, t, self.since)
         self.held_steps = np.where(improved, 0, self.held_steps + held)
         self.steps = np.where(improved, 0, self.steps + 1)
+        self.resolved += int((self.open & improved & known).sum())
         self.open &= ~improved
         stalled = (known & ~self.open & (t - self.since >= self.stall_s) & (distance_m > self.tolerance_m)
                    & (self.held_steps >= 0.5 * np.maximum(self.steps, 1)))
@@ -117,8 +122,49 @@ class StallWatch:
         self.count += int(stalled.sum())
         self.open |= stalled
 
+    @property
+    def stalled(self) -> np.ndarray:
+        """(N,) bool: the drones stalled now (an episode begun and not yet ended by progress)."""
+        return self.open
+
+    def break_ties(self, accel, position, velocity, goal, magnitude_mps2: float) -> np.ndarray:
+        """The nominal commands (N, 3) m/s² with the stalled drones' turned sideways (:func:`sideways`),
+        counted in the report."""
+        self.tie_breaks += int((self.open & np.isfinite(goal).all(axis=1)).sum())
+        return sideways(accel, position, velocity, goal, self.open, magnitude_mps2)
+
     def report(self) -> dict:
-        return {"stall_s": self.stall_s, "stalls": self.count, "stalled": self.episodes}
+        return {"stall_s": self.stall_s, "stalls": self.count, "resolved": self.resolved,
+                "tie_break_drone_steps": self.tie_breaks, "stalled": self.episodes}
+
+
+def sideways(accel, position, velocity, goal, stalled, magnitude_mps2: float, speed_mps: float = 1.0,
+             turn_deg: float = TURN_DEG) -> np.ndarray:
+    """The tie-break for stalled drones: each one's nominal command (N, 3) m/s² becomes a drift at
+    ``speed_mps`` along its way to its slot turned ``turn_deg`` to the right in the horizontal
+    (``cos φ·u + sin φ·(u × ẑ)/|u × ẑ|``, ``u`` the unit way from ``position`` to ``goal``, (N, 3) m,
+    world; the turn along +x where the way is vertical): ``a = (v_drift − v)/1 s`` capped at
+    ``magnitude_mps2`` (``velocity`` (N, 3) m/s). Every stalled drone turns the same way round its
+    own path, so drones blocking each other head-on, or a ring crossing through its centre, pass one
+    another as in a roundabout. The law's own pull is set aside meanwhile: pressed against its
+    neighbours, it is what holds a drone in the corner of its constraints. Only the nominal command
+    changes: the filter still keeps every barrier, and the drone keeps the preference until it makes
+    progress again (:class:`StallWatch`). 60° at 1 m/s: rings of 4 to 12 drones swapping through the
+    centre all arrive, every step feasible (tests/test_barrier.py)."""
+    stalled = np.asarray(stalled, bool) & np.isfinite(goal).all(axis=1)
+    if not stalled.any():
+        return accel
+    way = (goal - position)[stalled]
+    way = way / np.maximum(np.linalg.norm(way, axis=1, keepdims=True), 1e-300)
+    right = np.column_stack([way[:, 1], -way[:, 0], np.zeros(way.shape[0])])  # u × ẑ: clockwise seen from above
+    length = np.linalg.norm(right, axis=1, keepdims=True)
+    right = np.where(length > 1e-9, right / np.maximum(length, 1e-300), [1.0, 0.0, 0.0])
+    turn = np.radians(turn_deg)
+    drift = speed_mps * (np.cos(turn) * way + np.sin(turn) * right) - np.asarray(velocity, float)[stalled]
+    length = np.linalg.norm(drift, axis=1, keepdims=True)
+    out = np.array(accel, float, copy=True)
+    out[stalled] = drift * np.minimum(1.0, magnitude_mps2 / np.maximum(length, 1e-300))
+    return out
 
 
 def describe(report: dict, timing: dict | None = None) -> list[str]:
@@ -144,8 +190,11 @@ def describe(report: dict, timing: dict | None = None) -> list[str]:
     stalls = report.get("stalls")
     if stalls is not None:
         lines.append(f"  stalls (no progress to the slot for {stalls['stall_s']:g} s while the filter held it): "
-                     f"{stalls['stalls']}" + "".join(f"; drone {e['drone']} from t = {e['from_s']:.2f} s at "
-                                                      f"{e['distance_m']:.1f} m" for e in stalls["stalled"][:5]))
+                     f"{stalls['stalls']}" + (f", {stalls['resolved']} resolved by the sideways tie-break "
+                                              f"({stalls['tie_break_drone_steps']} drone-steps)"
+                                              if stalls.get("stalls") and "resolved" in stalls else "")
+                     + "".join(f"; drone {e['drone']} from t = {e['from_s']:.2f} s at "
+                               f"{e['distance_m']:.1f} m" for e in stalls["stalled"][:5]))
     if report["given_pair_count"] or report["given_wall_count"]:
         lines.append(f"  given at the start (not caused): {report['given_pair_count']} pairs closer than the barrier "
                      f"allows, {report['given_wall_count']} drones past a wall; the filter brakes them apart first")

@@ -158,6 +158,8 @@ def _control_step(setup: Setup, run: _RunState, t: float):
                                        sensed.followers, s.tolerance_m)
     begin = time.perf_counter()
     proven = run.transition is not None and run.transition.precondition_holds
+    if setup.barrier is not None and not proven:  # drones the filter has stalled turn aside (a roundabout)
+        accel = run.stalls.break_ties(accel, position, velocity, run.slot_now, 0.5 * setup.barrier.braking_mps2)
     run.accel, step = stages.safety_filter(setup, t, run.fleet, run.guarded, accel, position, velocity, proven)
     if proven and setup.barrier is not None:
         run.filter_log.proven_steps += 1
