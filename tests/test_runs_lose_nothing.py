@@ -218,3 +218,66 @@ def test_the_table_of_a_run_stopped_early_says_where_not_the_scenarios_duration(
     table = capsys.readouterr().out
     assert "the run stopped early of its 4 s: failed at t = 2.00 s: RuntimeError: the solver gave up" in table
     assert "s for 4 s simulated" not in table
+
+
+def test_a_run_that_fails_into_a_finished_run_leaves_it_untouched(tmp_path, capsys, monkeypatch):
+    """Issue 33: the old run stays whole and readable; the new one is in OUT.partial, said in one line."""
+    out = tmp_path / "run"
+    assert _run(out, "memory") == 0
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+    capsys.readouterr()
+    _fail_matching_at(monkeypatch, 2.0, lambda: RuntimeError("the solver gave up"))
+    assert _run(out, "stream") == 1
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before  # not a byte changed
+    partial = tmp_path / "run.partial"
+    assert _summary(partial)["completed"] is False and _frames(partial) == 20
+    err = capsys.readouterr().err
+    assert f"the run did not finish: it is in {partial}; {out} keeps the previous run" in err
+
+
+def test_a_finished_run_replaces_the_folder_whole(tmp_path):
+    """A streamed run's trajectories.h5 and .parquet must not survive beside a later in-memory run."""
+    out = tmp_path / "run"
+    assert _run(out, "stream") == 0
+    assert (out / "trajectories.h5").exists()
+    (out / "notes.txt").write_text("an older file")
+    assert _run(out, "memory") == 0
+    names = sorted(p.name for p in out.iterdir())
+    assert names == ["summary.json", "trajectories.csv", "trajectories.npz"]
+    assert _summary(out)["completed"] is True and _frames(out) > 20
+    assert not (tmp_path / "run.partial").exists() and not (tmp_path / "run.old").exists()
+
+
+def test_a_killed_run_leaves_the_previous_run_whole(tmp_path):
+    """SIGKILL mid-run (nothing can be caught): the folder keeps the finished run, bit for bit."""
+    import subprocess
+    import sys
+    import time
+
+    out = tmp_path / "run"
+    assert _run(out, "memory") == 0
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+    process = subprocess.Popen([sys.executable, "-m", "swarmshape.cli", "run", "exp1", "--out", str(out), "--quiet",
+                                "--no-figures", "--record", "stream", "--set", "swarm.n_drones=12",
+                                "--set", "duration_s=600"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    partial = tmp_path / "run.partial"
+    deadline = time.monotonic() + 120
+    while not (partial / "trajectories.h5").exists() and time.monotonic() < deadline and process.poll() is None:
+        time.sleep(0.1)
+    assert process.poll() is None, "the run ended before it could be killed"
+    time.sleep(1.0)  # well inside the run
+    process.kill()
+    process.wait(timeout=30)
+    assert (partial / "trajectories.h5").exists()
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before
+    assert _run(out, "memory") == 0  # the next run clears the leftover and takes the folder
+    assert not partial.exists() and _summary(out)["completed"] is True
+
+
+def test_out_that_is_a_file_is_a_usage_error(tmp_path, capsys):
+    target = tmp_path / "file"
+    target.write_text("not a folder")
+    assert _run(target, "memory") == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--out:" in err[0] and "is a file" in err[0]
+    assert target.read_text() == "not a folder"

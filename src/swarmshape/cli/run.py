@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import shutil
 import signal
 import sys
 import threading
@@ -121,8 +122,9 @@ def run(args) -> int:
     outputs that could not be written, 130 interrupted; summary.json says ``completed: false`` and
     why whenever the run stopped early, and is written whatever stopped it."""
     from swarmshape.io import write_summary, write_trajectories
+    from swarmshape.io.run_folder import publish, staging_folder
     from swarmshape.model import ScenarioError, resolve_scenario
-    from swarmshape.sim import SimulationError, simulate, vehicle_notes
+    from swarmshape.sim import vehicle_notes
 
     try:
         scenario = resolve_scenario(args.scenario, args.overrides)
@@ -131,6 +133,9 @@ def run(args) -> int:
             print(f"swarmshape: {args.scenario}: {problem}", file=sys.stderr)
         return 2
     out = args.out or Path("runs") / scenario.name
+    if out.exists() and not out.is_dir():
+        print(f"swarmshape: {args.scenario}: --out: {out} is a file, not a run folder", file=sys.stderr)
+        return 2
     try:
         notes = vehicle_notes(scenario)
     except ValueError as error:  # a vehicle the safety filter cannot plan with: bad input, nothing simulated
@@ -138,33 +143,22 @@ def run(args) -> int:
         return 2
     for note in notes:
         print(f"swarmshape: {args.scenario}: note: {note}", file=sys.stderr)
-    bar = None if args.quiet else _progress_bar(scenario)
-    progress = None if bar is None else (lambda done, total: bar.update(done - bar.n))
-    status = 0
-    try:
-        result = simulate(scenario, progress=progress, record=args.record, recording_path=out / "trajectories.h5")
-    except SimulationError as error:
-        if error.partial is None:  # nothing to write: the results themselves could not be built
-            print(f"swarmshape: {args.scenario}: {error}", file=sys.stderr)
-            return 1
-        print(f"swarmshape: {args.scenario}: {error}; writing what was simulated", file=sys.stderr)
-        result, status = error.partial, (130 if error.interrupted else 1)
-    except (ScenarioError, ValueError) as error:
-        print(f"swarmshape: {args.scenario}: {error}", file=sys.stderr)
+    try:  # the run is written beside its folder and takes its place when done (swarmshape.io.run_folder)
+        staging = staging_folder(out)
+    except NotADirectoryError as error:
+        print(f"swarmshape: {args.scenario}: --out: {error}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:  # before the run began (its setup, compiling): nothing simulated, nothing written
-        print(f"swarmshape: {args.scenario}: interrupted before the run began", file=sys.stderr)
-        return 130
-    except OSError as error:  # the recording could not even be opened (a folder not writable)
-        print(f"swarmshape: {args.scenario}: {type(error).__name__}: {error}", file=sys.stderr)
+    except OSError as error:
+        print(f"swarmshape: {args.scenario}: --out: {type(error).__name__}: {error}", file=sys.stderr)
         return 1
-    finally:
-        if bar is not None:
-            bar.close()
+    result, status = _simulate(args, scenario, staging)
+    if result is None:
+        shutil.rmtree(staging, ignore_errors=True)  # nothing simulated: nothing written, the old run untouched
+        return status
     with _writing_first(args.scenario) as held:
         summary, written = result.summary(), []
         try:
-            written = list(write_trajectories(result, out))
+            written = list(write_trajectories(result, staging))
         except OSError as error:
             reason = f"trajectories not written ({type(error).__name__}: {error})"
             print(f"swarmshape: {args.scenario}: {reason}", file=sys.stderr)
@@ -172,10 +166,10 @@ def run(args) -> int:
                        "stop_reason": "; ".join(r for r in (summary["stop_reason"], reason) if r)}
             status = status or 1
         try:
-            write_summary(summary, out)
+            write_summary(summary, staging)
         except OSError as error:
-            print(f"swarmshape: {args.scenario}: summary.json not written ({type(error).__name__}: {error})",
-                  file=sys.stderr)
+            print(f"swarmshape: {args.scenario}: summary.json not written ({type(error).__name__}: {error}); "
+                  f"what was written is in {staging}", file=sys.stderr)
             return status or 1
     if held:
         status = status or 130
@@ -184,7 +178,7 @@ def run(args) -> int:
         from swarmshape.viz import save_figures
 
         try:
-            save_figures(result, out)
+            save_figures(result, staging)
         except KeyboardInterrupt:
             print(f"swarmshape: {args.scenario}: interrupted while drawing the figures (the rest is written)",
                   file=sys.stderr)
@@ -193,7 +187,47 @@ def run(args) -> int:
             print(f"swarmshape: {args.scenario}: figures not written ({type(error).__name__}: {error})",
                   file=sys.stderr)
             figures, status = False, status or 1
+    try:
+        where = publish(staging, out, completed=bool(summary.get("completed")) and status == 0)
+    except OSError as error:
+        print(f"swarmshape: {args.scenario}: the run is in {staging}, not moved to {out} "
+              f"({type(error).__name__}: {error})", file=sys.stderr)
+        where, status = staging, status or 1
+    if where != out:
+        print(f"swarmshape: {args.scenario}: the run did not finish: it is in {where}; {out} keeps the "
+              "previous run", file=sys.stderr)
     print(summary_table(summary))
-    tables = f"{out}/summary.json, " + ", ".join(Path(p).name for p in written)
+    tables = f"{where}/summary.json, " + ", ".join(Path(p).name for p in written)
     print(f"wrote {tables}" + (", figures (*.png)" if figures else ""))
     return status
+
+
+def _simulate(args, scenario, staging):
+    """The simulation of a run recording into ``staging``: ``(result, status)``; ``result`` None when
+    nothing was simulated (``status`` then the exit status, the message said)."""
+    from swarmshape.model import ScenarioError
+    from swarmshape.sim import SimulationError, simulate
+
+    bar = None if args.quiet else _progress_bar(scenario)
+    progress = None if bar is None else (lambda done, total: bar.update(done - bar.n))
+    try:
+        return simulate(scenario, progress=progress, record=args.record,
+                        recording_path=staging / "trajectories.h5"), 0
+    except SimulationError as error:
+        if error.partial is None:  # nothing to write: the results themselves could not be built
+            print(f"swarmshape: {args.scenario}: {error}", file=sys.stderr)
+            return None, 1
+        print(f"swarmshape: {args.scenario}: {error}; writing what was simulated", file=sys.stderr)
+        return error.partial, (130 if error.interrupted else 1)
+    except (ScenarioError, ValueError) as error:
+        print(f"swarmshape: {args.scenario}: {error}", file=sys.stderr)
+        return None, 2
+    except KeyboardInterrupt:  # before the run began (its setup, compiling): nothing simulated, nothing written
+        print(f"swarmshape: {args.scenario}: interrupted before the run began", file=sys.stderr)
+        return None, 130
+    except OSError as error:  # the recording could not even be opened (a folder not writable)
+        print(f"swarmshape: {args.scenario}: {type(error).__name__}: {error}", file=sys.stderr)
+        return None, 1
+    finally:
+        if bar is not None:
+            bar.close()
