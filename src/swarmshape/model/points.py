@@ -32,4 +32,9 @@ def read_points_csv(path: str, field: str):
         raise ScenarioError([f"{field}: not numeric CSV ({error})"]) from None
     if offsets.ndim != 2 or offsets.shape[0] == 0 or offsets.shape[1] != 3 or not np.isfinite(offsets).all():
         raise ScenarioError([f"{field}: expected rows of 3 finite numbers x, y, z"])
+    unique, first, counts = np.unique(offsets, axis=0, return_index=True, return_counts=True)
+    if (counts > 1).any():  # two slots in one place: two drones sent to one point
+        row = int(first[np.argmax(counts > 1)])
+        raise ScenarioError([f"{field}: the point {offsets[row].tolist()} (row {row + 1}) is there "
+                             f"{int(counts.max())} times: points must be distinct"])
     return offsets

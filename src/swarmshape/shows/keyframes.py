@@ -9,12 +9,17 @@ degree-elevated), a drone holding its first position before its first keypoint a
 
 Every constructor validates: at least one drone, names and keypoints in equal numbers, finite
 numbers, times strictly increasing by at least a millisecond (Skybrush's rule: a segment must last
-1 ms or more once rounded to ms). A problem is a :class:`ShowFormatError`, one line naming the drone
-and the keypoint.
+1 ms or more once rounded to ms), distinct names (a reader that met the same name twice would
+otherwise check one drone and drop the other), and bounds that keep every later step bounded in time
+and memory: every coordinate (keypoints and control points) within ``MAX_COORDINATE_M`` = 1,000 km of
+the origin (far inside every integer conversion: millimetres in int64, 16-bit firmware units are
+issue 32's rule) and every time within ``MAX_SHOW_S`` = 24 h of 0 (the checks sample each drone's
+duration). A problem is a :class:`ShowFormatError`, one line naming the drone and the keypoint.
 """
 
 from __future__ import annotations
 
+from collections import Counter
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -23,9 +28,11 @@ from numba import njit
 from swarmshape.shows.bezier import positions_at
 
 __all__ = ["Show", "ShowFormatError", "make_show", "show_from_frames", "join_shows", "sample_tangents", "drone_names",
-           "MIN_STEP_S", "frame_counts", "flatten_frames"]
+           "MIN_STEP_S", "MAX_COORDINATE_M", "MAX_SHOW_S", "frame_counts", "flatten_frames"]
 
 MIN_STEP_S = 0.0005  # a segment rounds to at least 1 ms (skybrush-server rounds each dt to 3 decimals, 0 refused)
+MAX_COORDINATE_M = 1.0e6  # m: |x|, |y|, |z| of every keypoint and control point (module docstring)
+MAX_SHOW_S = 86_400.0  # s: |t| of every keypoint, 24 h
 
 
 class ShowFormatError(ValueError):
@@ -103,11 +110,24 @@ def _check(names, offsets, time_s, position_m, control_of, controls_m) -> None:
     counts = np.diff(offsets)
     if (counts < 1).any():
         raise ShowFormatError(f"drone {names[int(np.argmax(counts < 1))]!r}: no keypoints")
+    if len(set(names)) != len(names):
+        twice = [name for name, count in Counter(names).items() if count > 1]
+        raise ShowFormatError(f"drone names must be distinct: {', '.join(map(repr, twice[:5]))} "
+                              f"{'is' if len(twice) == 1 else 'are'} there more than once")
     if not np.isfinite(time_s).all():
         _fail(names, offsets, int(np.argmax(~np.isfinite(time_s))), "time is not a finite number")
+    if (np.abs(time_s) > MAX_SHOW_S).any():
+        row = int(np.argmax(np.abs(time_s) > MAX_SHOW_S))
+        _fail(names, offsets, row, f"time {float(time_s[row]):.6g} s is beyond {MAX_SHOW_S:.0f} s (24 h), the "
+                                   "longest show read")
     bad = ~np.isfinite(position_m).all(axis=1)
     if bad.any():
         _fail(names, offsets, int(np.argmax(bad)), "position is not three finite numbers")
+    far = (np.abs(position_m) > MAX_COORDINATE_M).any(axis=1)
+    if far.any():
+        row = int(np.argmax(far))
+        _fail(names, offsets, row, f"position {np.asarray(position_m[row], float).tolist()} m is beyond "
+                                   f"{MAX_COORDINATE_M:.0e} m of the origin")
     if control_of.size and (control_of >= 0).any():
         rows = np.flatnonzero(control_of >= 0)
         if (np.isin(rows, offsets[:-1])).any():
@@ -115,6 +135,10 @@ def _check(names, offsets, time_s, position_m, control_of, controls_m) -> None:
         bad = ~np.isfinite(controls_m[control_of[rows]]).all(axis=(1, 2))
         if bad.any():
             _fail(names, offsets, int(rows[np.argmax(bad)]), "control points are not finite numbers")
+        far = (np.abs(controls_m[control_of[rows]]) > MAX_COORDINATE_M).any(axis=(1, 2))
+        if far.any():
+            _fail(names, offsets, int(rows[np.argmax(far)]), f"a control point is beyond {MAX_COORDINATE_M:.0e} m "
+                                                            "of the origin")
     steps = np.diff(time_s)
     steps[offsets[1:-1] - 1] = 1.0  # between drones
     short = steps < MIN_STEP_S

@@ -138,12 +138,17 @@ def read_skybrush(path) -> dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]]:
     """A Skybrush show (``.zip`` or a folder of ``*.csv``) as ``{name: (time_s (K,), position_m
     (K, 3), colour (K, 3))}``, names in natural order."""
     path = Path(path)
-    texts = {}
+    texts, texts_from = {}, {}
     if path.is_file() and zipfile.is_zipfile(path):
         with zipfile.ZipFile(path) as archive:
             for member in archive.namelist():
                 if member.lower().endswith(".csv"):
-                    texts[Path(member).stem] = archive.read(member).decode("ascii", errors="replace")
+                    name = Path(member).stem
+                    if name in texts:  # two members, one drone name: one drone would be lost unseen
+                        raise SkybrushFormatError(f"{path}: drone {name!r} is there more than once "
+                                                  f"({texts_from[name]} and {member}): names must be distinct")
+                    texts_from[name] = member
+                    texts[name] = archive.read(member).decode("ascii", errors="replace")
     elif path.is_dir():
         texts = {file.stem: file.read_text(errors="replace") for file in path.glob("*.csv")}
     else:
