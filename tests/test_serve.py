@@ -37,8 +37,9 @@ def server():
     thread.join(10)
 
 
-def call(root, path, data=None, *, raw=None, gzip_body=True):
-    """What the plugin's client does: GET without a body, else POST gzip-compressed JSON."""
+def call(root, path, data=None, *, raw=None, gzip_body=True, encoding=None):
+    """What the plugin's client does: GET without a body, else POST gzip-compressed JSON
+    (``encoding``: a Content-Encoding to send with a body given as is)."""
     headers, body, method = {}, None, "GET"
     if data is not None or raw is not None:
         method = "POST"
@@ -47,6 +48,8 @@ def call(root, path, data=None, *, raw=None, gzip_body=True):
         if gzip_body:
             body = gzip.compress(body)
             headers["Content-Encoding"] = "gzip"
+        elif encoding is not None:
+            headers["Content-Encoding"] = encoding
     request = urllib.request.Request(root + path, data=body, headers=headers, method=method)
     try:
         with urllib.request.urlopen(request, timeout=120) as response:
@@ -153,6 +156,22 @@ def test_malformed_bodies_and_limits(server):
     status, _, answer = call(server, "operations/match-points", too_many)
     assert status == 400 and "source" in answer["detail"]
     assert call(server, "queries/version")[0] == 200  # still up and answering
+
+
+@pytest.mark.parametrize("operation", ["operations/match-points", "operations/plan-transition",
+                                       "operations/plan-smart-rth"])
+def test_deep_truncated_and_padded_bodies_are_400(server, operation):
+    """Issue 33: JSON nested thousands deep was a 500 (RecursionError); a gzip stream cut short or
+    followed by more bytes was read as if whole (the render operation refused them already)."""
+    deep = b"[" * 100_000 + b"]" * 100_000
+    status, _, answer = call(server, operation, raw=deep)
+    assert status == 400 and answer["detail"] == "request body: JSON nested too deep"
+    whole = gzip.compress(json.dumps({"version": 1, "source": [[0, 0, 0]], "target": [[1, 0, 0]]}).encode())
+    status, _, answer = call(server, operation, raw=whole[:-6], gzip_body=False, encoding="gzip")
+    assert status == 400 and "the stream ends before its end" in answer["detail"]
+    status, _, answer = call(server, operation, raw=whole + b"padding", gzip_body=False, encoding="gzip")
+    assert status == 400 and "7 bytes after the stream" in answer["detail"]
+    assert call(server, "queries/version")[0] == 200
 
 
 def test_concurrent_requests_do_not_interfere(server):

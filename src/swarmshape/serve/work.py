@@ -78,10 +78,16 @@ def _decode(raw: bytes, encoding: str, limit: int) -> dict:
                 raise BadRequest(f"request body: more than {limit} bytes once decompressed")
         except (zlib.error, EOFError, gzip.BadGzipFile) as error:
             raise BadRequest(f"request body: not valid gzip ({error})") from None
+        if not inflater.eof:  # as the render operation: a stream cut short is not a request
+            raise BadRequest("request body: not valid gzip (the stream ends before its end)")
+        if inflater.unused_data:
+            raise BadRequest(f"request body: not valid gzip ({len(inflater.unused_data)} bytes after the stream)")
     try:
         data = json.loads(raw)
     except (UnicodeDecodeError, json.JSONDecodeError) as error:
         raise BadRequest(f"request body: not valid JSON ({error.__class__.__name__}: {error})") from None
+    except RecursionError:
+        raise BadRequest("request body: JSON nested too deep") from None
     if not isinstance(data, dict):
         raise BadRequest("request body: expected a JSON object")
     return data
