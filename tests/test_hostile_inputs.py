@@ -75,3 +75,19 @@ def test_a_csv_formation_of_repeated_points_is_refused(tmp_path, capsys):
     err = [line for line in capsys.readouterr().err.strip().splitlines() if ": note: " not in line]
     assert len(err) == 1 and "formations.v.path" in err[0] and "[0.0, 0.0, 0.0] (row 1) is there 2 times" in err[0]
     assert not (tmp_path / "run").exists()
+
+
+def test_a_swarm_beyond_the_bound_is_one_line_not_an_allocation(capsys):
+    """swarm.n_drones = 10^11 asked the allocator for 2.18 TiB and died in a traceback."""
+    assert main(["run", "--set", "swarm.n_drones=100000000000", "--quiet", "--no-figures"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == ["swarmshape: exp1: swarm.n_drones: Input should be less than or equal to 100000"]
+
+
+def test_a_key_file_that_never_ends_is_refused(capsys):
+    """--api-key-file /dev/zero read forever (a device has no size to check first)."""
+    began = time.monotonic()
+    assert main(["serve", "--api-key-file", "/dev/zero"]) == 2
+    assert time.monotonic() - began < 30
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == ["swarmshape: serve: --api-key-file: /dev/zero: larger than 1048576 bytes; not a key file"]

@@ -60,8 +60,14 @@ def _kind(annotation) -> str:
     return "a number" if text in ("float", "int") else f"a value of type {text}"
 
 
+#: The most drones a scenario may have: 4x the largest run measured (show25k), where a run holds about
+#: 1 GB (README, Show scale); beyond it the arrays alone outgrow a workstation (a traceback from the
+#: allocator before this bound: 10^11 drones asked for 2.18 TiB)
+MAX_DRONES = 100_000
+
+
 class SwarmConfig(_Model):
-    n_drones: Annotated[int, Field(ge=2, strict=True)]
+    n_drones: Annotated[int, Field(ge=2, le=MAX_DRONES, strict=True)]
     initial: Literal["cloud", "formation"] = "cloud"
     initial_spread_m: NonNegative = 200.0
 

@@ -30,9 +30,11 @@ def read_key_file(path) -> tuple[bytes, ...]:
     """The keys of ``path`` (module docstring), as bytes."""
     path = Path(path)
     try:
-        if path.stat().st_size > MAX_KEY_FILE_BYTES:
+        with path.open("rb") as handle:  # read bounded: a device (/dev/zero) has no size to check first
+            data = handle.read(MAX_KEY_FILE_BYTES + 1)
+        if len(data) > MAX_KEY_FILE_BYTES:
             raise KeyFileError(f"{path}: larger than {MAX_KEY_FILE_BYTES} bytes; not a key file")
-        text = path.read_text(encoding="utf-8")
+        text = data.decode("utf-8")
     except FileNotFoundError:
         raise KeyFileError(f"{path}: no such file") from None
     except (OSError, UnicodeDecodeError) as error:
