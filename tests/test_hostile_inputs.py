@@ -91,3 +91,20 @@ def test_a_key_file_that_never_ends_is_refused(capsys):
     assert time.monotonic() - began < 30
     err = capsys.readouterr().err.strip().splitlines()
     assert err == ["swarmshape: serve: --api-key-file: /dev/zero: larger than 1048576 bytes; not a key file"]
+
+
+@pytest.mark.parametrize("kind", ["csv", "skyc"])
+def test_a_member_that_inflates_past_the_bound_is_refused_while_read(tmp_path, capsys, monkeypatch, kind):
+    """A zip member is read in blocks and refused past the bound (here lowered to 1 MiB: the real one is
+    512 MiB), whatever size the archive states."""
+    from swarmshape.shows import skybrush
+
+    monkeypatch.setattr(skybrush, "MAX_MEMBER_BYTES", 1 << 20)
+    path = tmp_path / ("bomb.zip" if kind == "csv" else "bomb.skyc")
+    with zipfile.ZipFile(path, "w", zipfile.ZIP_DEFLATED) as archive:
+        name = "drone_000.csv" if kind == "csv" else "show.json"
+        archive.writestr(name, b" " * (3 << 20))  # 3 MiB of blanks: a few KB compressed
+    assert path.stat().st_size < 20_000
+    assert main(["check-show", str(path)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and f"{name} inflates to more than 1048576 bytes; not read" in err[0]

@@ -37,6 +37,23 @@ class SkybrushFormatError(ShowFormatError):
     """A Skybrush show (CSV or ``.skyc``) that cannot be read (one line naming the file, row and problem)."""
 
 
+MAX_MEMBER_BYTES = 512 << 20  # the most one member of a show archive may inflate to, bytes (read in blocks)
+
+
+def read_member(archive: zipfile.ZipFile, member: str, where, limit: int | None = None) -> bytearray:
+    """One member of ``archive``, read in blocks and refused as soon as it inflates past ``limit``
+    bytes (default ``MAX_MEMBER_BYTES``; the size the archive states is not trusted: a 2.6 KB zip
+    inflated to 3 GB)."""
+    limit = MAX_MEMBER_BYTES if limit is None else limit
+    data = bytearray()
+    with archive.open(member) as handle:
+        while block := handle.read(1 << 20):
+            if len(data) + len(block) > limit:
+                raise SkybrushFormatError(f"{where}: {member} inflates to more than {limit} bytes; not read")
+            data += block
+    return data
+
+
 def skybrush_tables(run: RunFiles) -> dict[str, str]:
     """Per drone name, its CSV text: every recorded frame while it flies (a lost drone's file
     ends at its loss), the leader orange and followers white."""
@@ -148,7 +165,7 @@ def read_skybrush(path) -> dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]]:
                         raise SkybrushFormatError(f"{path}: drone {name!r} is there more than once "
                                                   f"({texts_from[name]} and {member}): names must be distinct")
                     texts_from[name] = member
-                    texts[name] = archive.read(member).decode("ascii", errors="replace")
+                    texts[name] = read_member(archive, member, path).decode("ascii", errors="replace")
     elif path.is_dir():
         texts = {file.stem: file.read_text(errors="replace") for file in path.glob("*.csv")}
     else:

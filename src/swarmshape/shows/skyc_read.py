@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from swarmshape.shows.keyframes import Show, drone_names, make_show
-from swarmshape.shows.skybrush import SkybrushFormatError
+from swarmshape.shows.skybrush import SkybrushFormatError, read_member
 
 __all__ = ["read_skyc", "show_from_spec", "keypoint_trajectory", "decode_light_program", "is_skyc"]
 
@@ -48,7 +48,7 @@ def _resolve(node, archive, name: str, depth: int = 0):
         if set(node) == {"$ref"} and isinstance(node["$ref"], str):
             member = node["$ref"].split("#", 1)[0].removeprefix("./")
             try:
-                return _resolve(json.loads(archive.read(member)), archive, name, depth + 1)
+                return _resolve(json.loads(read_member(archive, member, name)), archive, name, depth + 1)
             except KeyError:
                 raise SkybrushFormatError(f"{name}: $ref to {member!r}, which the file does not hold") from None
             except ValueError as error:
@@ -85,7 +85,7 @@ def read_skyc(path) -> Show:
     try:
         with zipfile.ZipFile(path) as archive:
             try:
-                raw = archive.read("show.json")
+                raw = read_member(archive, "show.json", path)
             except KeyError:
                 raise SkybrushFormatError(f"{path}: no show.json inside (not a Skybrush compiled show)") from None
             try:
