@@ -40,6 +40,10 @@ __all__ = ["SafetyLimits", "SafetyMonitor", "PDIST_MAX_DRONES"]
 
 PDIST_MAX_DRONES = 400  # above this, a k-d tree picks the candidate pairs instead of all pairs
 MAX_INTERVAL_STEPS = 64  # an interval is checked at least every this many updates
+#: m: the floor and ceiling checks allow the barrier filter's own rounding (it holds walls to 1 nm,
+#: swarmshape.safety.barrier_kernels.TOLERANCE_M, and positions round in the integration): drones the
+#: paper's law pressed onto the floor sat up to 1.002 nm under it (200 seeds of Experiment 1)
+ALTITUDE_TOLERANCE_M = 1e-6
 
 
 @dataclass(frozen=True)
@@ -265,9 +269,9 @@ class SafetyMonitor:
         if limits.max_accel_mps2 is not None:
             checks["acceleration"] = accel[0] <= limits.max_accel_mps2 * (1 + 1e-9)
         if limits.min_altitude_m is not None:
-            checks["altitude_floor"] = low[0] >= limits.min_altitude_m
+            checks["altitude_floor"] = low[0] >= limits.min_altitude_m - ALTITUDE_TOLERANCE_M
         if limits.max_altitude_m is not None:
-            checks["altitude_ceiling"] = high[0] <= limits.max_altitude_m
+            checks["altitude_ceiling"] = high[0] <= limits.max_altitude_m + ALTITUDE_TOLERANCE_M
         closest = sorted(self.pairs.values(), key=lambda r: r["min_distance_m"])
         falling = None
         if self.lost.any():  # lost drones against the flying ones, apart from the flying pairs (never left out)
