@@ -173,7 +173,7 @@ def _fly(filter_on: bool, n: int = 8, radius: float = 30.0, seconds: float = 14.
         norm = np.linalg.norm(command, axis=1, keepdims=True)
         command *= np.minimum(1.0, AUTHORITY.braking_mps2 / np.maximum(norm, 1e-12))
         if tie_break:
-            command = watch.break_ties(command, position, velocity, goal, 0.5 * AUTHORITY.braking_mps2)
+            command = watch.break_ties(command, position, goal)
         if filter_on:
             step = barrier.apply(position, velocity, command, np.ones(n, bool))
             command, infeasible = step.accel, infeasible + step.infeasible.size
@@ -219,17 +219,15 @@ def test_the_sideways_preference_breaks_the_deadlock_and_keeps_every_barrier():
     assert max(final) < 1.0  # every drone on its goal
 
 
-def test_sideways_turns_right_of_the_way_and_leaves_others_alone():
+def test_sideways_turns_the_correction_right_and_keeps_the_slots_own_motion():
     position = np.array([[0, 0, 10.0], [5, 5, 10.0], [0, 0, 0.0]])
-    goal = np.array([[10, 0, 10.0], [5, 5, 10.0], [0, 0, 50.0]])  # east; already there; straight up
-    velocity = np.array([[0, 1.0, 0], [0, 0, 0], [0, 0, 0]])
-    out = sideways(np.ones((3, 3)), position, velocity, goal, np.array([True, False, True]), 10.0, speed_mps=2.0,
-                   turn_deg=90.0)
-    np.testing.assert_allclose(out, [[0, -3.0, 0], [1, 1, 1], [2.0, 0, 0]], atol=1e-12)  # east's right is south
-    ahead = sideways(np.zeros((3, 3)), position, np.zeros((3, 3)), goal, np.ones(3, bool), 10.0, speed_mps=2.0)
-    np.testing.assert_allclose(ahead[0], [1.0, -math.sqrt(3), 0], atol=1e-12)  # 60° right of east
-    capped = sideways(np.zeros((3, 3)), position, velocity * 100, goal, np.ones(3, bool), 2.0)
-    assert np.linalg.norm(capped[0]) == pytest.approx(2.0)
+    goal = np.array([[10, 0, 10.0], [5, 5, 10.0], [np.nan] * 3])  # the third has no slot
+    accel = np.array([[3.0, 0, 1.0], [1.0, 1.0, 1.0], [2.0, 0, 0]])
+    out = sideways(accel, position, goal, np.array([True, False, True]), turn_deg=90.0)
+    np.testing.assert_allclose(out, [[0, -3.0, 1.0], [1, 1, 1], [2.0, 0, 0]], atol=1e-12)  # east's right: south
+    slot = np.array([[1.0, 0, 0], [0, 0, 0], [0, 0, 0]])  # the slot accelerates east: that part stays
+    moving = sideways(accel, position, goal, np.array([True, False, False]), goal_accel=slot)
+    np.testing.assert_allclose(moving[0], [1.0 + 2.0 * 0.5, -2.0 * math.sqrt(3) / 2, 1.0], atol=1e-12)
 
 
 def test_a_crowd_beyond_the_filters_count_is_reported_not_hidden():

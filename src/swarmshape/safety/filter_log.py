@@ -127,43 +127,39 @@ class StallWatch:
         """(N,) bool: the drones stalled now (an episode begun and not yet ended by progress)."""
         return self.open
 
-    def break_ties(self, accel, position, velocity, goal, magnitude_mps2: float) -> np.ndarray:
+    def break_ties(self, accel, position, goal, goal_accel=None) -> np.ndarray:
         """The nominal commands (N, 3) m/s² with the stalled drones' turned sideways (:func:`sideways`),
         counted in the report."""
         self.tie_breaks += int((self.open & np.isfinite(goal).all(axis=1)).sum())
-        return sideways(accel, position, velocity, goal, self.open, magnitude_mps2)
+        return sideways(accel, position, goal, self.open, goal_accel=goal_accel)
 
     def report(self) -> dict:
         return {"stall_s": self.stall_s, "stalls": self.count, "resolved": self.resolved,
                 "tie_break_drone_steps": self.tie_breaks, "stalled": self.episodes}
 
 
-def sideways(accel, position, velocity, goal, stalled, magnitude_mps2: float, speed_mps: float = 1.0,
-             turn_deg: float = TURN_DEG) -> np.ndarray:
-    """The tie-break for stalled drones: each one's nominal command (N, 3) m/s² becomes a drift at
-    ``speed_mps`` along its way to its slot turned ``turn_deg`` to the right in the horizontal
-    (``cos φ·u + sin φ·(u × ẑ)/|u × ẑ|``, ``u`` the unit way from ``position`` to ``goal``, (N, 3) m,
-    world; the turn along +x where the way is vertical): ``a = (v_drift − v)/1 s`` capped at
-    ``magnitude_mps2`` (``velocity`` (N, 3) m/s). Every stalled drone turns the same way round its
-    own path, so drones blocking each other head-on, or a ring crossing through its centre, pass one
-    another as in a roundabout. The law's own pull is set aside meanwhile: pressed against its
-    neighbours, it is what holds a drone in the corner of its constraints. Only the nominal command
+def sideways(accel, position, goal, stalled, turn_deg: float = TURN_DEG, goal_accel=None) -> np.ndarray:
+    """The tie-break for stalled drones: the correction each one's law asks for, ``accel − a_slot``
+    (its command (N, 3) m/s² less its slot's own acceleration ``goal_accel``, default 0), turned
+    ``turn_deg`` to the right about the vertical (clockwise seen from above); the slot's acceleration
+    and the vertical part stay. Every stalled drone turns the same way round its own path, so drones
+    blocking each other head-on, or a ring crossing through its centre, pass one another as in a
+    roundabout, while a drone whose slot flies on keeps flying with it. Only the nominal command
     changes: the filter still keeps every barrier, and the drone keeps the preference until it makes
-    progress again (:class:`StallWatch`). 60° at 1 m/s: rings of 4 to 12 drones swapping through the
-    centre all arrive, every step feasible (tests/test_barrier.py)."""
+    progress again (:class:`StallWatch`). ``position``, ``goal`` (N, 3) m: drones without a goal
+    (NaN) are left alone."""
     stalled = np.asarray(stalled, bool) & np.isfinite(goal).all(axis=1)
     if not stalled.any():
         return accel
-    way = (goal - position)[stalled]
-    way = way / np.maximum(np.linalg.norm(way, axis=1, keepdims=True), 1e-300)
-    right = np.column_stack([way[:, 1], -way[:, 0], np.zeros(way.shape[0])])  # u × ẑ: clockwise seen from above
-    length = np.linalg.norm(right, axis=1, keepdims=True)
-    right = np.where(length > 1e-9, right / np.maximum(length, 1e-300), [1.0, 0.0, 0.0])
-    turn = np.radians(turn_deg)
-    drift = speed_mps * (np.cos(turn) * way + np.sin(turn) * right) - np.asarray(velocity, float)[stalled]
-    length = np.linalg.norm(drift, axis=1, keepdims=True)
+    base = np.zeros((int(stalled.sum()), 3)) if goal_accel is None else np.nan_to_num(
+        np.asarray(goal_accel, float)[stalled])
+    correction = np.asarray(accel, float)[stalled] - base
+    turn = -np.radians(turn_deg)  # to the right: clockwise
+    cos, sin = np.cos(turn), np.sin(turn)
+    turned = np.column_stack([cos * correction[:, 0] - sin * correction[:, 1],
+                              sin * correction[:, 0] + cos * correction[:, 1], correction[:, 2]])
     out = np.array(accel, float, copy=True)
-    out[stalled] = drift * np.minimum(1.0, magnitude_mps2 / np.maximum(length, 1e-300))
+    out[stalled] = base + turned
     return out
 
 
