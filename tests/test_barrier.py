@@ -260,3 +260,18 @@ def test_old_reactive_flag_means_the_reactive_filter():
     assert resolve_scenario("exp1").safety.filter == "barrier"
     assert resolve_scenario("exp1", ["safety.reactive=true"]).safety.filter == "reactive"
     assert resolve_scenario("exp1", ["safety.reactive=true", "safety.filter=none"]).safety.filter == "none"
+
+
+def test_a_stall_in_experiment_1_is_turned_aside_and_the_v_assembles():
+    """Seed 81: drone 28 is held behind others for 5 s; turned, it passes and the V forms with every
+    step feasible; with ``safety.stall_turn_deg = 0`` the stall is only reported."""
+    from swarmshape.model import resolve_scenario
+    from swarmshape.sim.loop import simulate
+
+    turned = simulate(resolve_scenario("exp1", ["seed=81"])).summary()
+    stalls = turned["safety_filter"]["stalls"]
+    assert stalls["stalls"] == 1 and stalls["resolved"] == 1 and stalls["tie_break_drone_steps"] > 0
+    assert turned["safety_filter"]["guarantee"] and turned["phases"][0]["assembled_s"] is not None
+    reported = simulate(resolve_scenario("exp1", ["seed=81", "safety.stall_turn_deg=0"])).summary()
+    assert reported["safety_filter"]["stalls"]["tie_break_drone_steps"] == 0
+    assert reported["safety_filter"]["stalls"]["stalls"] == 1

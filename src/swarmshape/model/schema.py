@@ -233,6 +233,9 @@ class SafetyConfig(_Model):
     barrier_crowd: Annotated[float, Field(ge=1, le=64, allow_inf_nan=False)] = 1.0
     #: s: a follower the barrier filter holds back with no progress to its slot for this long is reported as stalled
     stall_s: Positive = 5.0
+    #: deg: a stalled follower's correction is turned this far to the right until it makes progress
+    #: again (the tie-break, swarmshape.safety.filter_log.sideways); 0: reported only
+    stall_turn_deg: Annotated[float, Field(ge=0, le=90, allow_inf_nan=False)] = 60.0
     #: The ratio of the vertical to the horizontal safety radius (downwash): pairs must keep
     #: sqrt(Δx² + Δy² + (Δz/s)²) >= safety_distance_m, an ellipsoid s times as tall as it is wide. Used
     #: alike by the barrier filter, the monitor (so ``swarmshape check``) and safe (CAPT) transitions;

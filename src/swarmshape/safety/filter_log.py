@@ -127,11 +127,11 @@ class StallWatch:
         """(N,) bool: the drones stalled now (an episode begun and not yet ended by progress)."""
         return self.open
 
-    def break_ties(self, accel, position, goal, goal_accel=None) -> np.ndarray:
+    def break_ties(self, accel, position, goal, goal_accel=None, turn_deg: float = TURN_DEG) -> np.ndarray:
         """The nominal commands (N, 3) m/s² with the stalled drones' turned sideways (:func:`sideways`),
         counted in the report."""
         self.tie_breaks += int((self.open & np.isfinite(goal).all(axis=1)).sum())
-        return sideways(accel, position, goal, self.open, goal_accel=goal_accel)
+        return sideways(accel, position, goal, self.open, turn_deg, goal_accel=goal_accel)
 
     def report(self) -> dict:
         return {"stall_s": self.stall_s, "stalls": self.count, "resolved": self.resolved,
