@@ -121,8 +121,7 @@ def run(args) -> int:
     """``swarmshape run``: exit 0 done, 2 bad input (nothing simulated), 1 a run that failed or
     outputs that could not be written, 130 interrupted; summary.json says ``completed: false`` and
     why whenever the run stopped early, and is written whatever stopped it."""
-    from swarmshape.io import write_summary, write_trajectories
-    from swarmshape.io.run_folder import publish, staging_folder
+    from swarmshape.io import publish, staging_folder, write_summary, write_trajectories
     from swarmshape.model import ScenarioError, resolve_scenario
     from swarmshape.sim import vehicle_notes
 
