@@ -180,6 +180,16 @@ def test_a_full_queue_answers_busy_at_once(pooled):
     status, headers, answer = call(root, "operations/match-points", MATCH)
     assert "slow" not in answers and "waiting" not in answers  # at once: while both still ran and waited
     assert status == 500 and answer["detail"].startswith("swarmshape serve is busy") and headers["Retry-After"] == "5"
+    # issue 33: admission comes before the body is read: a planning upload stalled after its first byte
+    # is answered busy at once (its 60 MiB were read whole first, and held, before)
+    from urllib.parse import urlparse
+
+    address = urlparse(root)
+    with socket.create_connection((address.hostname, address.port), timeout=20) as client:
+        client.sendall(f"POST {address.path}operations/match-points HTTP/1.1\r\nHost: x\r\n"
+                       f"Content-Type: application/json\r\nContent-Length: {60 << 20}\r\n\r\n{{".encode())
+        reply = client.recv(4096)
+    assert reply.startswith(b"HTTP/1.1 500") and b"swarmshape serve is busy" in reply
     assert call(root, "queries/version")[0] == 200  # queries never wait
     slow.join(60)
     waiting.join(60)

@@ -169,6 +169,7 @@ def create_app(*, keys=None, pool=None, log=None, log_json: bool = False):
     """
     from starlette.applications import Starlette
     from starlette.concurrency import run_in_threadpool
+    from starlette.requests import ClientDisconnect
     from starlette.responses import JSONResponse, Response
     from starlette.routing import Route
 
@@ -213,13 +214,20 @@ def create_app(*, keys=None, pool=None, log=None, log_json: bool = False):
                                        f"and {pool.queue_size} waiting; try again in a few seconds"},
                             status_code=500, headers={"Retry-After": "5"})
 
+    def gone():  # the client left mid-upload: nobody reads this; the operations log has its one line
+        return JSONResponse({"detail": "request body: the client disconnected before sending it whole"},
+                            status_code=400)
+
     def operation(name):
         async def route(request):
-            if name not in RENDERS:
-                return await _answer(request, await _body(request, body_limit(name)))
-            if pool is not None and pool.full:  # before a render body of up to 2 GiB is spooled to disk
+            if pool is not None and pool.full:  # admission before any body is read or spooled
                 return _busy()
-            raw = await _spool(request, body_limit(name))
+            try:
+                raw = await (_body if name not in RENDERS else _spool)(request, body_limit(name))
+            except ClientDisconnect:
+                return gone()
+            if name not in RENDERS:
+                return await _answer(request, raw)
             try:
                 return await _answer(request, raw)
             finally:
