@@ -188,7 +188,12 @@ def test_a_full_queue_answers_busy_at_once(pooled):
     with socket.create_connection((address.hostname, address.port), timeout=20) as client:
         client.sendall(f"POST {address.path}operations/match-points HTTP/1.1\r\nHost: x\r\n"
                        f"Content-Type: application/json\r\nContent-Length: {60 << 20}\r\n\r\n{{".encode())
-        reply = client.recv(4096)
+        reply, deadline = b"", time.time() + 20
+        while b"try again" not in reply and time.time() < deadline:  # headers and body may come apart
+            chunk = client.recv(4096)
+            if not chunk:
+                break
+            reply += chunk
     assert reply.startswith(b"HTTP/1.1 500") and b"swarmshape serve is busy" in reply
     assert call(root, "queries/version")[0] == 200  # queries never wait
     slow.join(60)
