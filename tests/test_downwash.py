@@ -56,9 +56,9 @@ def test_safe_transitions_keep_the_proven_distance_in_the_metric(seed, scale):
     starts = starts * max(1.0, need / _metric_distances(starts, scale).min())
     plan = plan_safe_transition(0.0, starts, goals, safety, max_accel_mps2=50.0, vertical_scale=scale)
     times = np.linspace(0, plan.duration_s, 300)
-    if plan.precondition_holds:
-        closest = min(_metric_distances(plan.reference(t)[0], scale).min() for t in times)
-        assert closest >= safety - 1e-9
+    assert plan.precondition_holds  # starts and goals 2√2 R apart in the metric, the leader cleared
+    closest = min(_metric_distances(plan.reference(t)[0], scale).min() for t in times)
+    assert closest >= safety - 1e-9
     np.testing.assert_allclose(plan.reference(0.0)[0], starts, atol=1e-9)  # waypoints in the world
     accel = max(np.linalg.norm(plan.reference(t)[2], axis=1).max() for t in times)
     assert accel <= 0.5 * 50.0 + 1e-9  # the profile's share of a_max, in the world
