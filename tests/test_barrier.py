@@ -173,7 +173,7 @@ def _fly(filter_on: bool, n: int = 8, radius: float = 30.0, seconds: float = 14.
         norm = np.linalg.norm(command, axis=1, keepdims=True)
         command *= np.minimum(1.0, AUTHORITY.braking_mps2 / np.maximum(norm, 1e-12))
         if tie_break:
-            command = watch.break_ties(command, position, goal)
+            command = watch.break_ties(command, goal)
         if filter_on:
             step = barrier.apply(position, velocity, command, np.ones(n, bool))
             command, infeasible = step.accel, infeasible + step.infeasible.size
@@ -220,13 +220,12 @@ def test_the_sideways_preference_breaks_the_deadlock_and_keeps_every_barrier():
 
 
 def test_sideways_turns_the_correction_right_and_keeps_the_slots_own_motion():
-    position = np.array([[0, 0, 10.0], [5, 5, 10.0], [0, 0, 0.0]])
     goal = np.array([[10, 0, 10.0], [5, 5, 10.0], [np.nan] * 3])  # the third has no slot
     accel = np.array([[3.0, 0, 1.0], [1.0, 1.0, 1.0], [2.0, 0, 0]])
-    out = sideways(accel, position, goal, np.array([True, False, True]), turn_deg=90.0)
+    out = sideways(accel, goal, np.array([True, False, True]), turn_deg=90.0)
     np.testing.assert_allclose(out, [[0, -3.0, 1.0], [1, 1, 1], [2.0, 0, 0]], atol=1e-12)  # east's right: south
     slot = np.array([[1.0, 0, 0], [0, 0, 0], [0, 0, 0]])  # the slot accelerates east: that part stays
-    moving = sideways(accel, position, goal, np.array([True, False, False]), goal_accel=slot)
+    moving = sideways(accel, goal, np.array([True, False, False]), goal_accel=slot)
     np.testing.assert_allclose(moving[0], [1.0 + 2.0 * 0.5, -2.0 * math.sqrt(3) / 2, 1.0], atol=1e-12)
 
 

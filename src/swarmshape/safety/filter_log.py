@@ -127,18 +127,18 @@ class StallWatch:
         """(N,) bool: the drones stalled now (an episode begun and not yet ended by progress)."""
         return self.open
 
-    def break_ties(self, accel, position, goal, goal_accel=None, turn_deg: float = TURN_DEG) -> np.ndarray:
+    def break_ties(self, accel, goal, goal_accel=None, turn_deg: float = TURN_DEG) -> np.ndarray:
         """The nominal commands (N, 3) m/s² with the stalled drones' turned sideways (:func:`sideways`),
         counted in the report."""
         self.tie_breaks += int((self.open & np.isfinite(goal).all(axis=1)).sum())
-        return sideways(accel, position, goal, self.open, turn_deg, goal_accel=goal_accel)
+        return sideways(accel, goal, self.open, turn_deg, goal_accel=goal_accel)
 
     def report(self) -> dict:
         return {"stall_s": self.stall_s, "stalls": self.count, "resolved": self.resolved,
                 "tie_break_drone_steps": self.tie_breaks, "stalled": self.episodes}
 
 
-def sideways(accel, position, goal, stalled, turn_deg: float = TURN_DEG, goal_accel=None) -> np.ndarray:
+def sideways(accel, goal, stalled, turn_deg: float = TURN_DEG, goal_accel=None) -> np.ndarray:
     """The tie-break for stalled drones: the correction each one's law asks for, ``accel − a_slot``
     (its command (N, 3) m/s² less its slot's own acceleration ``goal_accel``, default 0), turned
     ``turn_deg`` to the right about the vertical (clockwise seen from above); the slot's acceleration
@@ -146,7 +146,7 @@ def sideways(accel, position, goal, stalled, turn_deg: float = TURN_DEG, goal_ac
     blocking each other head-on, or a ring crossing through its centre, pass one another as in a
     roundabout, while a drone whose slot flies on keeps flying with it. Only the nominal command
     changes: the filter still keeps every barrier, and the drone keeps the preference until it makes
-    progress again (:class:`StallWatch`). ``position``, ``goal`` (N, 3) m: drones without a goal
+    progress again (:class:`StallWatch`). ``goal`` (N, 3) m, each drone's slot: drones without one
     (NaN) are left alone."""
     stalled = np.asarray(stalled, bool) & np.isfinite(goal).all(axis=1)
     if not stalled.any():

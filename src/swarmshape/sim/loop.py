@@ -162,7 +162,7 @@ def _control_step(setup: Setup, run: _RunState, t: float):
     if setup.barrier is not None and not proven and turn > 0 and run.stalls.stalled.any():  # stalled drones turn aside
         slot_accel = np.zeros_like(velocity)
         slot_accel[sensed.followers] = ref.goal_accel
-        accel = run.stalls.break_ties(accel, position, run.slot_now, slot_accel, turn)
+        accel = run.stalls.break_ties(accel, run.slot_now, slot_accel, turn)
     run.accel, step = stages.safety_filter(setup, t, run.fleet, run.guarded, accel, position, velocity, proven)
     if proven and setup.barrier is not None:
         run.filter_log.proven_steps += 1
