@@ -8,9 +8,16 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from swarmshape.safety.barrier_kernels import least_accels
-from swarmshape.safety.pair_search import candidate_pairs, radius_of
+from swarmshape.safety.pair_search import candidate_pairs
 
 OWN, BRAKING, D_S, HOLD = 7.8, 6.87, 5.0, 0.05
+
+
+def radius_of(closing_mps, across_mps2, authority_mps2, safety_distance_m, period_s):
+    """(1)'s right-hand side (m) in numpy, written out apart from the compiled search it checks."""
+    margin = 17.0 / 16.0 * np.square(across_mps2) * period_s ** 3 / safety_distance_m
+    return (safety_distance_m + closing_mps * period_s + 0.5 * across_mps2 * period_s ** 2
+            + np.square(closing_mps + across_mps2 * period_s + margin) / (2.0 * authority_mps2) + 1e-6)
 
 
 def _all_pairs(position, velocity, movable, cap, pinned):

@@ -109,10 +109,3 @@ def _sorted(pairs: np.ndarray, count: int) -> np.ndarray:
         return np.zeros((0, 2), np.int64)
     key = np.unique(pairs[:, 0] * count + pairs[:, 1])
     return np.column_stack([key // count, key % count])
-
-
-def radius_of(closing_mps, across_mps2, authority_mps2, safety_distance_m, period_s):
-    """(1)'s right-hand side (m), vectorised (numpy): the reference the compiled search is tested against."""
-    margin = 17.0 / 16.0 * np.square(across_mps2) * period_s ** 3 / safety_distance_m
-    return (safety_distance_m + closing_mps * period_s + 0.5 * across_mps2 * period_s ** 2
-            + np.square(closing_mps + across_mps2 * period_s + margin) / (2.0 * authority_mps2) + 1e-6)

@@ -334,16 +334,16 @@ def obstacle_pairs(position, velocity, obstacles, cap, own_mps2, braking_mps2, s
     found = 0
     low, high = np.vstack((low, position[obstacles])), np.vstack((high, position[obstacles]))
     slow, fast = np.vstack((slow, velocity[obstacles])), np.vstack((fast, velocity[obstacles]))
-    stack = np.empty(256, np.int64)
+    stack = np.empty((256, 2), np.int64)  # node ids in column 0 (the rows' shape :func:`_room` grows)
     for index in range(obstacles.size):
         o = obstacles[index]
         across = own_mps2 + cap[o]
         authority = max(braking_mps2 - cap[o], 0.1 * braking_mps2)
         size = 1
-        stack[0] = 0
+        stack[0, 0] = 0
         while size:
             size -= 1
-            k = stack[size]
+            k = stack[size, 0]
             distance, bound = reach(low, high, slow, fast, nodes + index, k, across, authority, safety_distance_m,
                                     period_s)
             if distance >= bound:
@@ -353,10 +353,7 @@ def obstacle_pairs(position, velocity, obstacles, cap, own_mps2, braking_mps2, s
                     if _needed(o, ids[p], position, velocity, across, authority, safety_distance_m, period_s):
                         out, found = _push(out, found, o, ids[p])
                 continue
-            if size + 2 > stack.shape[0]:
-                grown = np.empty(2 * stack.shape[0], np.int64)
-                grown[:size] = stack[:size]
-                stack = grown
-            stack[size], stack[size + 1] = 2 * k + 1, 2 * k + 2
+            stack = _room(stack, size, 2)
+            stack[size, 0], stack[size + 1, 0] = 2 * k + 1, 2 * k + 2
             size += 2
     return out[:found]
